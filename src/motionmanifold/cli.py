@@ -1,0 +1,138 @@
+"""The ``motionmanifold`` command line: parses arguments and calls the library, nothing more.
+
+User errors print one line to stderr and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .errors import MotionManifoldError
+
+app = typer.Typer(
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    no_args_is_help=True,
+    help="Controllable human motion synthesis on a GPLVM motion manifold.",
+)
+
+DataArg = Annotated[
+    Path | None,
+    typer.Argument(help="Folder of trials (.asf/.amc or .bvh); default: --data or $MOTIONMANIFOLD_DATA."),
+]
+DataOpt = Annotated[Path | None, typer.Option("--data", help="Folder of trials (same as DATA).")]
+
+
+def _data_dir(data: Path | None, data_opt: Path | None) -> Path | None:
+    if data is not None and data_opt is not None and data != data_opt:
+        raise typer.BadParameter("give the data folder once, as DATA or as --data")
+    return data if data is not None else data_opt
+
+
+def _fmt(x: float, digits: int) -> str:
+    return "-" if math.isnan(x) else f"{x:.{digits}f}"
+
+
+@app.command()
+def summary(
+    data: DataArg = None,
+    data_opt: DataOpt = None,
+    fps: Annotated[float | None, typer.Option(help="Resample to this frame rate first.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+) -> None:
+    """One row per trial, slowest first: frames, fps, duration, forward speed, stride length and period."""
+    from .features.summary import summarize
+    from .mocap.dataset import load_dataset
+
+    ds = load_dataset(_data_dir(data, data_opt), fps=fps)
+    rows = summarize(ds)
+    if as_json:
+        payload = {
+            "data": str(ds.root),
+            "trials": [
+                {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.as_dict().items()}
+                for r in rows
+            ],
+        }
+        typer.echo(json.dumps(payload, indent=2))
+        return
+    header = (
+        f"{'trial':<10} {'frames':>7} {'fps':>6} {'duration_s':>10} "
+        f"{'speed_m/s':>9} {'stride_m':>8} {'period_s':>8}"
+    )
+    typer.echo(header)
+    typer.echo("-" * len(header))
+    for r in rows:
+        typer.echo(
+            f"{r.name:<10} {r.frames:>7d} {r.fps:>6.1f} {r.duration_s:>10.3f} {r.speed_m_s:>9.2f} "
+            f"{_fmt(r.stride_length_m, 2):>8} {_fmt(r.stride_period_s, 2):>8}"
+        )
+    typer.echo("-" * len(header))
+    total_frames = sum(r.frames for r in rows)
+    total_time = sum(r.duration_s for r in rows)
+    typer.echo(f"{f'{len(rows)} trials':<10} {total_frames:>7d} {'':>6} {total_time:>10.3f}")
+
+
+@app.command()
+def convert(
+    source: Annotated[Path, typer.Argument(help="Input motion: .amc (with its .asf) or .bvh.")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Output .bvh file.")],
+    asf: Annotated[
+        Path | None, typer.Option(help="Skeleton of an .amc input (default: SUBJECT.asf beside it).")
+    ] = None,
+    fps: Annotated[float | None, typer.Option(help="Resample to this frame rate.")] = None,
+    amc_fps: Annotated[
+        float, typer.Option(help="Capture rate of an .amc input (AMC does not store it).")
+    ] = 120.0,
+    bvh_unit: Annotated[float, typer.Option(help="Metres per length unit of a .bvh input.")] = 1.0,
+) -> None:
+    """Convert AMC -> BVH, or resample BVH -> BVH."""
+    from .mocap.convert import convert_motion
+
+    motion = convert_motion(source, output, asf=asf, fps=fps, amc_fps=amc_fps, bvh_unit=bvh_unit)
+    typer.echo(f"wrote {output}: {motion.n_frames} frames at {motion.fps:g} Hz")
+
+
+@app.command()
+def download(
+    source: Annotated[str, typer.Argument(help="Data source; only 'cmu' is known.")],
+    subject: Annotated[str, typer.Argument(help="CMU subject number, e.g. 07.")],
+    trials: Annotated[list[str] | None, typer.Argument(help="Trial numbers (default: all).")] = None,
+    cache: Annotated[
+        Path | None, typer.Option(help="Cache folder (default: $MOTIONMANIFOLD_CACHE or ~/.cache).")
+    ] = None,
+    force: Annotated[bool, typer.Option(help="Fetch again files already cached.")] = False,
+    mirror: Annotated[
+        str | None, typer.Option(help="Base URL of a CMU subjects mirror.")
+    ] = None,
+) -> None:
+    """Fetch mocap trials from the CMU Graphics Lab site into a local cache."""
+    from .errors import DownloadError
+    from .mocap.download import DownloadConfig, download_cmu
+
+    if source.lower() != "cmu":
+        raise DownloadError(f"unknown data source {source!r} (known: cmu)")
+    config = DownloadConfig(cache_dir=cache, force=force)
+    if mirror is not None:
+        config = dataclasses.replace(config, base_url=mirror)
+    folder = download_cmu(subject, trials or (), config, progress=lambda m: typer.echo(m, err=True))
+    typer.echo(str(folder))
+    typer.echo(f"use it with --data {folder} or MOTIONMANIFOLD_DATA={folder}", err=True)
+
+
+def main() -> None:
+    try:
+        app()
+    except MotionManifoldError as e:
+        typer.echo(f"motionmanifold: error: {e}", err=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        typer.echo("motionmanifold: interrupted", err=True)
+        sys.exit(130)

@@ -1,0 +1,140 @@
+"""Heading-invariant pose features Y, their standardization, and the way back to a ``Motion``.
+
+Layout of one frame (``FeatureLayout.columns()`` names every column):
+
+====================  =====  =========================================================
+column(s)             width  meaning
+====================  =====  =========================================================
+``root_height``       1      root height above y = 0 (m)
+``root_vel_forward``  1      root velocity along the heading, step t-1 -> t (m/s)
+``root_vel_lateral``  1      root velocity to the character's left, same step (m/s)
+``root_yaw_rate``     1      heading change t-1 -> t (rad/s)
+``root.r6d[0..5]``    6      root rotation with the heading removed, 6D (Zhou et al.)
+``<joint>.r6d[0..5]`` 6 each local rotation of every joint that has a dof, 6D, in skeleton order
+====================  =====  =========================================================
+
+The heading theta_t is the yaw of the root's rest-forward axis. The 6D rotation representation has
+no wrap-around jumps. Velocities describe how frame t was reached, so frame 0 copies frame 1;
+decoding integrates them from a given start (``RootStart``) and is the exact inverse of encoding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import SkeletonMismatchError
+from ..mocap.kinematics import heading_velocities, integrate_heading_velocities
+from ..mocap.motion import Motion
+from ..mocap.rotations import matrix_to_6d, sixd_to_matrix, yaw_matrix
+from ..mocap.skeleton import Skeleton
+
+Array = NDArray[np.float64]
+
+ROOT_COLUMNS = ("root_height", "root_vel_forward", "root_vel_lateral", "root_yaw_rate")
+HEIGHT, FORWARD, LATERAL, YAW_RATE = range(4)
+ROOT_TILT = slice(4, 10)
+JOINTS_START = 10
+STD_FLOOR = 1e-6
+
+
+@dataclass(frozen=True)
+class FeatureLayout:
+    """Which joints' rotations the features hold (all that rotate, except the root)."""
+
+    joint_names: tuple[str, ...]
+    joint_indices: tuple[int, ...]
+
+    @classmethod
+    def for_skeleton(cls, skeleton: Skeleton) -> FeatureLayout:
+        idx = tuple(j for j in skeleton.rotating_joints if j != 0)
+        return cls(tuple(skeleton.names[j] for j in idx), idx)
+
+    @property
+    def dim(self) -> int:
+        return JOINTS_START + 6 * len(self.joint_indices)
+
+    def joint_columns(self, name: str) -> slice:
+        k = self.joint_names.index(name)
+        return slice(JOINTS_START + 6 * k, JOINTS_START + 6 * (k + 1))
+
+    def columns(self) -> list[str]:
+        cols = list(ROOT_COLUMNS) + [f"root.r6d{i}" for i in range(6)]
+        cols += [f"{n}.r6d{i}" for n in self.joint_names for i in range(6)]
+        return cols
+
+
+@dataclass(frozen=True)
+class RootStart:
+    """Where decoding places the first frame: ground position (x, z) and heading (rad)."""
+
+    x: float = 0.0
+    z: float = 0.0
+    heading: float = 0.0
+
+
+def encode(motion: Motion, layout: FeatureLayout | None = None) -> tuple[Array, RootStart]:
+    """Features (N, D) of a motion, and the start that :func:`decode` needs to restore it exactly."""
+    layout = FeatureLayout.for_skeleton(motion.skeleton) if layout is None else layout
+    if max(layout.joint_indices, default=0) >= motion.skeleton.n_joints:
+        raise SkeletonMismatchError(f"feature layout does not fit the skeleton of {motion.name!r}")
+    n = motion.n_frames
+    theta = motion.headings()
+    fwd, lat, omega = heading_velocities(motion.root_positions, theta, motion.fps)
+    out = np.empty((n, layout.dim))
+    out[:, HEIGHT] = motion.root_positions[:, 1]
+    out[:, FORWARD], out[:, LATERAL], out[:, YAW_RATE] = fwd, lat, omega
+    tilt = np.swapaxes(yaw_matrix(theta), -1, -2) @ motion.rotations[:, 0]
+    out[:, ROOT_TILT] = matrix_to_6d(tilt)
+    joints = motion.rotations[:, list(layout.joint_indices)]
+    out[:, JOINTS_START:] = matrix_to_6d(joints).reshape(n, -1)
+    p0 = motion.root_positions[0]
+    return out, RootStart(float(p0[0]), float(p0[2]), float(theta[0]) if n else 0.0)
+
+
+def decode(
+    features: Array,
+    layout: FeatureLayout,
+    skeleton: Skeleton,
+    fps: float,
+    start: RootStart = RootStart(),
+    name: str = "",
+) -> Motion:
+    """Features (N, D) -> Motion: integrates the root velocities into a world trajectory; joints not
+    in the layout keep the identity rotation (they have no dof)."""
+    f = np.asarray(features, dtype=np.float64)
+    if f.ndim != 2 or f.shape[1] != layout.dim:
+        raise SkeletonMismatchError(f"features have shape {f.shape}, the layout needs (N, {layout.dim})")
+    if not np.all(np.isfinite(f)):
+        raise SkeletonMismatchError("features hold NaN or infinite values")
+    n = f.shape[0]
+    xz, theta = integrate_heading_velocities(
+        f[:, FORWARD], f[:, LATERAL], f[:, YAW_RATE], fps, (start.x, start.z), start.heading
+    )
+    rotations = np.broadcast_to(np.eye(3), (n, skeleton.n_joints, 3, 3)).copy()
+    rotations[:, 0] = yaw_matrix(theta) @ sixd_to_matrix(f[:, ROOT_TILT])
+    rotations[:, list(layout.joint_indices)] = sixd_to_matrix(f[:, JOINTS_START:].reshape(n, -1, 6))
+    root = np.stack([xz[:, 0], f[:, HEIGHT], xz[:, 1]], axis=1)
+    return Motion(skeleton=skeleton, rotations=rotations, root_positions=root, fps=fps, name=name)
+
+
+@dataclass(frozen=True, eq=False)
+class FeatureStats:
+    """Per-channel mean and standard deviation; constant channels get std 1 so they map to 0."""
+
+    mean: Array
+    std: Array
+
+    @classmethod
+    def fit(cls, features: Array) -> FeatureStats:
+        f = np.asarray(features, dtype=np.float64)
+        std = f.std(axis=0)
+        return cls(f.mean(axis=0), np.where(std < STD_FLOOR, 1.0, std))
+
+    def standardize(self, features: Array) -> Array:
+        return np.asarray((features - self.mean) / self.std, dtype=np.float64)
+
+    def unstandardize(self, y: Array) -> Array:
+        return np.asarray(y * self.std + self.mean, dtype=np.float64)

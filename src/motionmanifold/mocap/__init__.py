@@ -1,0 +1,1 @@
+"""Mocap data: skeletons, motions, file formats, kinematics."""

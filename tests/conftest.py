@@ -1,0 +1,101 @@
+"""Shared fixtures. The real CMU subject-07 trials are read by path, never copied into the repo:
+``$MOTIONMANIFOLD_DATA`` if set, else ``../shared/data/cmu/07`` beside the checkout."""
+
+from __future__ import annotations
+
+import http.server
+import os
+import threading
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from motionmanifold.mocap.asf import AsfSkeleton, read_asf
+from motionmanifold.mocap.dataset import MocapDataset, load_dataset
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _real_data_dir() -> Path:
+    env = os.environ.get("MOTIONMANIFOLD_DATA")
+    return Path(env) if env else REPO.parent / "shared" / "data" / "cmu" / "07"
+
+
+@pytest.fixture(scope="session")
+def data_dir() -> Path:
+    d = _real_data_dir()
+    if not (d / "07.asf").is_file():
+        pytest.fail(f"real CMU data not found at {d}; set MOTIONMANIFOLD_DATA to the subject-07 folder")
+    return d
+
+
+@pytest.fixture(scope="session")
+def asf(data_dir: Path) -> AsfSkeleton:
+    return read_asf(data_dir / "07.asf")
+
+
+@pytest.fixture(scope="session")
+def dataset(data_dir: Path) -> MocapDataset:
+    return load_dataset(data_dir)
+
+
+@pytest.fixture(scope="session")
+def dataset60(dataset: MocapDataset) -> MocapDataset:
+    return dataset.resample(60.0)
+
+
+@dataclass
+class Server:
+    base_url: str
+    root: Path
+    requests: list[str] = field(default_factory=list)
+    statuses: dict[str, int] = field(default_factory=dict)  # path -> HTTP error status to answer
+
+    def write(self, rel: str, text: str) -> None:
+        path = self.root / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text, encoding="utf-8")
+
+
+@pytest.fixture
+def http_server(tmp_path: Path) -> Iterator[Server]:
+    """A real HTTP server on 127.0.0.1 serving ``srv.root``; answers ``statuses`` paths with errors."""
+    root = tmp_path / "srv"
+    requests: list[str] = []
+    statuses: dict[str, int] = {}
+    lock = threading.Lock()
+
+    class Handler(http.server.SimpleHTTPRequestHandler):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, directory=str(root), **kwargs)
+
+        def do_GET(self) -> None:
+            with lock:
+                requests.append(self.path)
+            if self.path in statuses:
+                self.send_error(statuses[self.path])
+                return
+            super().do_GET()
+
+        def log_message(self, format: str, *args: Any) -> None:
+            pass
+
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    thread = threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.01}, daemon=True)
+    thread.start()
+    srv = Server(
+        base_url=f"http://127.0.0.1:{httpd.server_address[1]}",
+        root=root,
+        requests=requests,
+        statuses=statuses,
+    )
+    try:
+        yield srv
+    finally:
+        httpd.shutdown()
+        httpd.server_close()
+        thread.join(timeout=5)
+    assert not thread.is_alive()

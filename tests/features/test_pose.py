@@ -1,0 +1,127 @@
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from motionmanifold.errors import SkeletonMismatchError
+from motionmanifold.features.frames import PoseFrames
+from motionmanifold.features.pose import (
+    FORWARD,
+    HEIGHT,
+    JOINTS_START,
+    LATERAL,
+    YAW_RATE,
+    FeatureLayout,
+    FeatureStats,
+    decode,
+    encode,
+)
+from motionmanifold.mocap.dataset import MocapDataset
+from motionmanifold.mocap.motion import Motion
+from motionmanifold.mocap.rotations import yaw_matrix
+
+MM = 1e-3
+
+
+def _yawed(m: Motion, angle: float, shift: tuple[float, float]) -> Motion:
+    """The same motion turned about the vertical by ``angle`` and moved on the ground."""
+    r = yaw_matrix(np.array(angle))
+    rot = m.rotations.copy()
+    rot[:, 0] = r @ rot[:, 0]
+    pos = m.root_positions @ r.T + np.array([shift[0], 0.0, shift[1]])
+    return dataclasses.replace(m, rotations=rot, root_positions=pos)
+
+
+def test_layout_documents_every_column(dataset: MocapDataset) -> None:
+    layout = FeatureLayout.for_skeleton(dataset.motions[0].skeleton)
+    cols = layout.columns()
+    assert len(cols) == layout.dim == 10 + 6 * 28  # 30 bones, hip joints have no dof
+    assert cols[:4] == ["root_height", "root_vel_forward", "root_vel_lateral", "root_yaw_rate"]
+    assert "lhipjoint" not in layout.joint_names and "lfemur" in layout.joint_names
+    assert cols[layout.joint_columns("lfemur")][0] == "lfemur.r6d0"
+
+
+@pytest.mark.parametrize("fps", [120.0, 60.0])
+def test_round_trip_real_trials(dataset: MocapDataset, fps: float) -> None:
+    """AMC -> features -> Motion: every joint within 1 mm, root drift under 1 cm, every trial."""
+    for source in dataset:
+        m = source.resample(fps)
+        feats, start = encode(m)
+        back = decode(feats, FeatureLayout.for_skeleton(m.skeleton), m.skeleton, m.fps, start)
+        err = np.linalg.norm(back.joint_positions() - m.joint_positions(), axis=-1)
+        assert err.max() < 1 * MM, f"{m.name} at {fps} Hz: {err.max() * 1000:.3f} mm"
+        drift = np.linalg.norm(back.root_positions[-1] - m.root_positions[-1])
+        assert drift < 0.01, f"{m.name}: root drift {drift * 100:.2f} cm"
+
+
+def test_features_are_heading_invariant(dataset: MocapDataset) -> None:
+    m = dataset["07_01"]
+    a, _ = encode(m)
+    b, start = encode(_yawed(m, 2.5, (3.0, -1.0)))
+    np.testing.assert_allclose(a, b, atol=1e-9)
+    # ...and the start carries the placement: decoding with it reproduces the moved motion
+    moved = _yawed(m, 2.5, (3.0, -1.0))
+    back = decode(b, FeatureLayout.for_skeleton(m.skeleton), m.skeleton, m.fps, start)
+    np.testing.assert_allclose(back.joint_positions(), moved.joint_positions(), atol=1e-6)
+
+
+def test_root_channels_have_physical_meaning(dataset: MocapDataset) -> None:
+    for m in dataset:
+        f, _ = encode(m)
+        assert 0.8 < f[:, HEIGHT].mean() < 1.0  # pelvis height of a walking adult (m)
+        assert np.mean(f[:, FORWARD]) == pytest.approx(m.mean_forward_speed(), rel=0.02)
+        assert abs(np.mean(f[:, LATERAL])) < 0.15 * np.mean(f[:, FORWARD])  # straight walking
+        # the pelvis yaw jitters by up to ~0.05 rad per frame; a heading flip would be ~pi per frame
+        assert np.abs(f[:, YAW_RATE]).max() < 10.0
+    fast = encode(dataset["07_12"])[0][:, FORWARD].mean()
+    slow = encode(dataset["07_04"])[0][:, FORWARD].mean()
+    assert fast > 1.8 > 1.0 > slow
+
+
+def test_decode_noisy_features_gives_valid_motion(dataset: MocapDataset) -> None:
+    m = dataset["07_04"]
+    f, start = encode(m)
+    rng = np.random.default_rng(1)
+    f[:, JOINTS_START:] += rng.normal(scale=0.2, size=f[:, JOINTS_START:].shape)
+    back = decode(f, FeatureLayout.for_skeleton(m.skeleton), m.skeleton, m.fps, start)
+    r = back.rotations
+    np.testing.assert_allclose(r @ np.swapaxes(r, -1, -2), np.broadcast_to(np.eye(3), r.shape), atol=1e-9)
+    # the skeleton is rigid whatever the features say
+    p = back.joint_positions()
+    sk = m.skeleton
+    for j in range(1, sk.n_joints):
+        lengths = np.linalg.norm(p[:, j] - p[:, sk.parents[j]], axis=-1)
+        np.testing.assert_allclose(lengths, np.linalg.norm(sk.offsets[j]), atol=1e-9)
+
+
+def test_decode_rejects_bad_features(dataset: MocapDataset) -> None:
+    m = dataset["07_01"]
+    layout = FeatureLayout.for_skeleton(m.skeleton)
+    f, _ = encode(m)
+    with pytest.raises(SkeletonMismatchError, match="shape"):
+        decode(f[:, :-1], layout, m.skeleton, m.fps)
+    f[3, 7] = np.nan
+    with pytest.raises(SkeletonMismatchError, match="NaN"):
+        decode(f, layout, m.skeleton, m.fps)
+
+
+def test_standardization(dataset60: MocapDataset) -> None:
+    frames = PoseFrames.from_dataset(dataset60)
+    assert frames.Y.shape == (2179, frames.layout.dim)
+    assert frames.names == dataset60.names and frames.bounds[-1] == 2179
+    live = frames.stats.std != 1.0
+    np.testing.assert_allclose(frames.Y.mean(axis=0), 0.0, atol=1e-9)
+    np.testing.assert_allclose(frames.Y[:, live].std(axis=0), 1.0, atol=1e-9)
+    # constant channels (e.g. the clavicles' unused rotation axes) map to 0, not to noise / 1e-16
+    assert np.all(np.abs(frames.Y[:, ~live]) < 1e-5)
+    stats = FeatureStats.fit(frames.stats.unstandardize(frames.Y))
+    np.testing.assert_allclose(stats.mean, frames.stats.mean, atol=1e-9)
+    # decoding a trial's rows restores the trial
+    m = dataset60["07_09"]
+    back = frames.decode_trial("07_09")
+    assert np.abs(back.joint_positions() - m.joint_positions()).max() < MM
+    assert list(frames.labels[frames.bounds[3] : frames.bounds[4]]) == [3] * (
+        frames.bounds[4] - frames.bounds[3]
+    )

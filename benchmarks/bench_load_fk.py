@@ -42,7 +42,8 @@ def main() -> None:
     _, t_feat = timed(lambda: PoseFrames.from_dataset(ds60), args.repeat)
 
     frames = sum(m.n_frames for m in ds)
-    print(f"data: {root}  trials: {len(ds)}  frames: {frames} at 120 Hz, {sum(m.n_frames for m in ds60)} at 60 Hz")
+    frames60 = sum(m.n_frames for m in ds60)
+    print(f"data: {root}  trials: {len(ds)}  frames: {frames} at 120 Hz, {frames60} at 60 Hz")
     print(f"{'stage':<34} {'median_s':>9} {'best_s':>9}")
     rows = [
         ("load (parse ASF + 12 AMC, hashes)", t_load),

@@ -111,17 +111,25 @@ def test_standardization(dataset60: MocapDataset) -> None:
     frames = PoseFrames.from_dataset(dataset60)
     assert frames.Y.shape == (2179, frames.layout.dim)
     assert frames.names == dataset60.names and frames.bounds[-1] == 2179
-    live = frames.stats.std != 1.0
     np.testing.assert_allclose(frames.Y.mean(axis=0), 0.0, atol=1e-9)
-    np.testing.assert_allclose(frames.Y[:, live].std(axis=0), 1.0, atol=1e-9)
-    # constant channels (e.g. the clavicles' unused rotation axes) map to 0, not to noise / 1e-16
-    assert np.all(np.abs(frames.Y[:, ~live]) < 1e-5)
-    stats = FeatureStats.fit(frames.stats.unstandardize(frames.Y))
+    groups = frames.layout.groups()
+    assert sum(g.stop - g.start for g in groups) == frames.layout.dim
+    for g in groups:
+        block = frames.Y[:, g]
+        if np.all(frames.stats.std[g] == 1.0) and block.var() < 1e-12:
+            continue  # a joint that never moves maps to 0
+        # one scale per group: unit mean variance, and the block's internal proportions kept
+        assert block.var(axis=0).mean() == pytest.approx(1.0, rel=1e-9)
+        assert np.ptp(frames.stats.std[g]) == 0.0
+    # the near-constant cosine of the upper back's small rotation is not inflated to unit variance
+    k = frames.layout.columns().index("upperback.r6d4")
+    assert frames.Y[:, k].std() < 0.2
+    stats = FeatureStats.fit(frames.stats.unstandardize(frames.Y), groups)
     np.testing.assert_allclose(stats.mean, frames.stats.mean, atol=1e-9)
+    np.testing.assert_allclose(stats.std, frames.stats.std, rtol=1e-9)
     # decoding a trial's rows restores the trial
     m = dataset60["07_09"]
     back = frames.decode_trial("07_09")
     assert np.abs(back.joint_positions() - m.joint_positions()).max() < MM
-    assert list(frames.labels[frames.bounds[3] : frames.bounds[4]]) == [3] * (
-        frames.bounds[4] - frames.bounds[3]
-    )
+    lo, hi = frames.bounds[3], frames.bounds[4]
+    assert list(frames.labels[lo:hi]) == [3] * (hi - lo)

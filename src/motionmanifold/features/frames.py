@@ -44,7 +44,7 @@ class PoseFrames:
         layout = FeatureLayout.for_skeleton(first.skeleton)
         encoded = [encode(m, layout) for m in motions]
         raw = np.concatenate([f for f, _ in encoded])
-        stats = FeatureStats.fit(raw)
+        stats = FeatureStats.fit(raw, layout.groups())
         bounds = tuple(int(b) for b in np.cumsum([0] + [m.n_frames for m in motions]))
         return cls(
             names=tuple(m.name for m in motions),
@@ -81,3 +81,67 @@ class PoseFrames:
 
     def decode_trial(self, name: str) -> Motion:
         return self.decode(self.trial(name), self.starts[self.index(name)], name)
+
+
+def frames_to_arrays(frames: PoseFrames) -> tuple[dict[str, Array], dict[str, object]]:
+    """Split into numpy arrays and JSON-able metadata, for a pickle-free file."""
+    sk = frames.skeleton
+    ends = sorted(sk.end_sites)
+    arrays = {
+        "Y": frames.Y,
+        "stats_mean": frames.stats.mean,
+        "stats_std": frames.stats.std,
+        "skeleton_offsets": sk.offsets,
+        "skeleton_end_offsets": np.array([sk.end_sites[j] for j in ends]).reshape(-1, 3),
+    }
+    meta: dict[str, object] = {
+        "names": list(frames.names),
+        "bounds": list(frames.bounds),
+        "starts": [[s.x, s.z, s.heading] for s in frames.starts],
+        "speeds": list(frames.speeds),
+        "fps": frames.fps,
+        "hashes": frames.hashes,
+        "layout": {
+            "joint_names": list(frames.layout.joint_names),
+            "joint_indices": list(frames.layout.joint_indices),
+        },
+        "skeleton": {
+            "name": sk.name,
+            "names": list(sk.names),
+            "parents": list(sk.parents),
+            "dofs": [list(d) for d in sk.dofs],
+            "forward": list(sk.forward),
+            "end_joints": ends,
+        },
+    }
+    return arrays, meta
+
+
+def frames_from_arrays(arrays: dict[str, Array], meta: dict[str, object]) -> PoseFrames:
+    m = meta
+    s = m["skeleton"]
+    assert isinstance(s, dict)
+    ends = [int(j) for j in s["end_joints"]]
+    skeleton = Skeleton(
+        names=tuple(s["names"]),
+        parents=tuple(int(p) for p in s["parents"]),
+        offsets=arrays["skeleton_offsets"],
+        end_sites={j: arrays["skeleton_end_offsets"][k] for k, j in enumerate(ends)},
+        dofs=tuple(tuple(d) for d in s["dofs"]),
+        forward=tuple(float(v) for v in s["forward"]),  # type: ignore[arg-type]
+        name=str(s["name"]),
+    )
+    lay = m["layout"]
+    assert isinstance(lay, dict)
+    return PoseFrames(
+        names=tuple(m["names"]),  # type: ignore[arg-type]
+        Y=arrays["Y"],
+        bounds=tuple(int(b) for b in m["bounds"]),  # type: ignore[attr-defined]
+        starts=tuple(RootStart(*map(float, st)) for st in m["starts"]),  # type: ignore[attr-defined]
+        speeds=tuple(float(v) for v in m["speeds"]),  # type: ignore[attr-defined]
+        stats=FeatureStats(arrays["stats_mean"], arrays["stats_std"]),
+        layout=FeatureLayout(tuple(lay["joint_names"]), tuple(int(i) for i in lay["joint_indices"])),
+        skeleton=skeleton,
+        fps=float(m["fps"]),  # type: ignore[arg-type]
+        hashes=dict(m["hashes"]),  # type: ignore[call-overload]
+    )

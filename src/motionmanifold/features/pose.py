@@ -60,6 +60,12 @@ class FeatureLayout:
         k = self.joint_names.index(name)
         return slice(JOINTS_START + 6 * k, JOINTS_START + 6 * (k + 1))
 
+    def groups(self) -> list[slice]:
+        """Column groups that share one scale: each root scalar alone, each 6D rotation block."""
+        singles = [slice(i, i + 1) for i in range(len(ROOT_COLUMNS))]
+        blocks = [ROOT_TILT] + [self.joint_columns(n) for n in self.joint_names]
+        return singles + blocks
+
     def columns(self) -> list[str]:
         cols = list(ROOT_COLUMNS) + [f"root.r6d{i}" for i in range(6)]
         cols += [f"{n}.r6d{i}" for n in self.joint_names for i in range(6)]
@@ -122,15 +128,21 @@ def decode(
 
 @dataclass(frozen=True, eq=False)
 class FeatureStats:
-    """Per-channel mean and standard deviation; constant channels get std 1 so they map to 0."""
+    """Per-channel mean and scale. The scale is shared within each group of
+    :meth:`FeatureLayout.groups`: a 6D block keeps its geometry, and a near-constant component
+    (the cosine of a small rotation) is not blown up to unit variance. A constant group gets scale 1
+    and so maps to 0."""
 
     mean: Array
     std: Array
 
     @classmethod
-    def fit(cls, features: Array) -> FeatureStats:
+    def fit(cls, features: Array, groups: list[slice] | None = None) -> FeatureStats:
         f = np.asarray(features, dtype=np.float64)
-        std = f.std(axis=0)
+        var = f.var(axis=0)
+        std = np.sqrt(var)
+        for g in groups or []:
+            std[g] = np.sqrt(var[g].mean())
         return cls(f.mean(axis=0), np.where(std < STD_FLOOR, 1.0, std))
 
     def standardize(self, features: Array) -> Array:

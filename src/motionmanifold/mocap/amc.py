@@ -15,16 +15,14 @@ from ..errors import MocapFormatError
 from .asf import AsfSkeleton
 from .motion import Motion
 from .rotations import euler_to_matrix
+from .text import is_number_token, last_line, read_text, text_lines
 
 CMU_FPS = 120.0
 
 
 def read_amc(path: str | Path, asf: AsfSkeleton, fps: float = CMU_FPS, name: str | None = None) -> Motion:
     p = Path(path)
-    try:
-        text = p.read_text(encoding="latin-1")
-    except OSError as e:
-        raise MocapFormatError(p, None, f"cannot read motion file: {e.strerror or e}") from None
+    text = read_text(p, "motion file")
     return parse_amc(text, asf, fps=fps, path=str(p), name=p.stem if name is None else name)
 
 
@@ -46,7 +44,7 @@ def parse_amc(
     """Parse AMC text into a :class:`Motion` on ``asf.to_skeleton()``."""
     spans = _channel_layout(asf)
     width = max(stop for _, stop in spans.values())
-    lines = text.splitlines()
+    lines = text_lines(text)
     degrees = asf.angle_unit == "deg"
     fully_specified = False
 
@@ -71,7 +69,7 @@ def parse_amc(
             else:
                 raise MocapFormatError(path, lineno, f"unknown AMC keyword {head!r}")
             continue
-        if len(tokens) == 1 and head.isdigit():
+        if len(tokens) == 1 and is_number_token(head):
             if current is not None:
                 _check_frame(current, spans, path, current_line, lineno)
                 frame_rows.append(current)
@@ -88,10 +86,10 @@ def parse_amc(
             raise MocapFormatError(path, lineno, f"bone {head!r} {why}")
         current.append((head, tokens[1:], lineno))
     if current is not None:
-        _check_frame(current, spans, path, current_line, len(lines) + 1)
+        _check_frame(current, spans, path, current_line, last_line(lines) + 1)
         frame_rows.append(current)
     if not frame_rows:
-        raise MocapFormatError(path, len(lines), "no frames (empty or truncated AMC file)")
+        raise MocapFormatError(path, last_line(lines), "no frames (empty or truncated AMC file)")
     if not fully_specified:
         raise MocapFormatError(path, 1, "AMC file is not ':FULLY-SPECIFIED'")
 

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from ..errors import MocapFormatError
 from .rotations import euler_to_matrix
 from .skeleton import Skeleton
+from .text import last_line, read_text, text_lines
 
 INCH = 0.0254
 ROT_DOFS = ("rx", "ry", "rz")
@@ -88,12 +89,7 @@ class AsfSkeleton:
 
 
 def read_asf(path: str | Path) -> AsfSkeleton:
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="latin-1")
-    except OSError as e:
-        raise MocapFormatError(p, None, f"cannot read skeleton file: {e.strerror or e}") from None
-    return parse_asf(text, str(p))
+    return parse_asf(read_text(path, "skeleton file"), str(path))
 
 
 def _floats(tokens: list[str], n: int | None, path: str | None, line: int, what: str) -> NDArray[np.float64]:
@@ -117,7 +113,7 @@ def _euler_order(token: str, path: str | None, line: int) -> str:
 
 def parse_asf(text: str, path: str | None = None) -> AsfSkeleton:
     """Parse ASF text; any defect raises :class:`MocapFormatError` naming the line."""
-    lines = text.splitlines()
+    lines = text_lines(text)
     section = ""
     name = ""
     length_scale = 1.0
@@ -215,7 +211,7 @@ def parse_asf(text: str, path: str | None = None) -> AsfSkeleton:
         else:
             raise MocapFormatError(path, lineno, f"unexpected {head!r} outside any section")
 
-    end = len(lines)
+    end = last_line(lines)
     if bone is not None:
         raise MocapFormatError(path, end, f"file ends inside the bone block opened at line {bone_line}")
     if not bones:

@@ -19,9 +19,11 @@ from ..fileio import atomic_path
 from .motion import Motion
 from .rotations import bvh_euler_to_matrix, matrix_to_bvh_euler
 from .skeleton import Skeleton
+from .text import is_number_token, last_line, read_text, text_lines
 
 _CHANNELS = {f"{a}{k}" for a in "XYZ" for k in ("position", "rotation")}
 WRITE_ORDER = "ZYX"
+MIN_FRAME_TIME = 1e-6  # a million frames per second; below that 1 / t overflows in readers
 
 
 def validate_bvh_text(text: str, path: str | None = None) -> int:
@@ -30,7 +32,7 @@ def validate_bvh_text(text: str, path: str | None = None) -> int:
     Supports what pybvh models: one root with 3 position and 3 rotation channels, joints with
     exactly 3 rotation channels, end sites with an offset only.
     """
-    lines = text.splitlines()
+    lines = text_lines(text)
     depth = 0
     n_channels = 0
     expect_brace = False
@@ -38,6 +40,7 @@ def validate_bvh_text(text: str, path: str | None = None) -> int:
     has_offset = has_channels = False
     roots = 0
     motion_line = 0
+    names: set[str] = set()
     for lineno, raw in enumerate(lines, start=1):
         tokens = raw.split()
         if not tokens:
@@ -60,8 +63,14 @@ def validate_bvh_text(text: str, path: str | None = None) -> int:
                     raise MocapFormatError(path, lineno, "only one ROOT, at the top level, is supported")
             elif depth == 0 or node == "End":
                 raise MocapFormatError(path, lineno, f"{head} outside a joint block")
-            if head != "End" and len(tokens) != 2:
-                raise MocapFormatError(path, lineno, f"{head} needs exactly one name")
+            if head != "End":
+                if len(tokens) != 2:
+                    raise MocapFormatError(path, lineno, f"{head} needs exactly one name")
+                if not tokens[1].isascii() or not tokens[1].isprintable():
+                    raise MocapFormatError(path, lineno, f"joint name {tokens[1]!r} is not plain ASCII")
+                if tokens[1] in names:
+                    raise MocapFormatError(path, lineno, f"joint name {tokens[1]!r} is used twice")
+                names.add(tokens[1])
             node, has_offset, has_channels, expect_brace = head, False, False, True
         elif head == "OFFSET":
             if node is None or has_offset:
@@ -89,7 +98,7 @@ def validate_bvh_text(text: str, path: str | None = None) -> int:
         else:
             raise MocapFormatError(path, lineno, f"unexpected {head!r} in the hierarchy")
     if motion_line == 0:
-        raise MocapFormatError(path, len(lines), "no MOTION section (truncated or not a BVH file?)")
+        raise MocapFormatError(path, last_line(lines), "no MOTION section (truncated or not a BVH file?)")
     return _check_motion(lines, motion_line, n_channels, path)
 
 
@@ -133,16 +142,22 @@ def _check_motion(lines: list[str], motion_line: int, n_channels: int, path: str
     rest = [(i, raw.split()) for i, raw in enumerate(lines[motion_line:], start=motion_line + 1)]
     rest = [(i, t) for i, t in rest if t]
     if len(rest) < 2:
-        raise MocapFormatError(path, len(lines), "MOTION section lacks 'Frames:' and 'Frame Time:'")
+        raise MocapFormatError(path, last_line(lines), "MOTION section lacks 'Frames:' and 'Frame Time:'")
     (fl, frames), (tl, ftime) = rest[0], rest[1]
-    if frames[0] != "Frames:" or len(frames) != 2 or not frames[1].isdigit() or int(frames[1]) < 1:
+    if frames[0] != "Frames:" or len(frames) != 2 or not is_number_token(frames[1]) or int(frames[1]) < 1:
         raise MocapFormatError(path, fl, "expected 'Frames: N' with N >= 1")
     try:
-        ok = ftime[:2] == ["Frame", "Time:"] and len(ftime) == 3 and float(ftime[2]) > 0
+        ok = (
+            ftime[:2] == ["Frame", "Time:"]
+            and len(ftime) == 3
+            and MIN_FRAME_TIME <= float(ftime[2]) < math.inf
+        )
     except ValueError:
         ok = False
-    if not ok or not math.isfinite(float(ftime[2])):
-        raise MocapFormatError(path, tl, "expected 'Frame Time: SECONDS' with SECONDS > 0")
+    if not ok:
+        raise MocapFormatError(
+            path, tl, f"expected 'Frame Time: SECONDS' with {MIN_FRAME_TIME:g} <= SECONDS < inf"
+        )
     data = rest[2:]
     n_frames = int(frames[1])
     for lineno, tokens in data:
@@ -163,11 +178,7 @@ def read_bvh(path: str | Path, metres_per_unit: float = 1.0, name: str | None = 
     """Read a BVH file as a :class:`Motion`; ``metres_per_unit`` scales lengths (1.0 for our files,
     0.01 for centimetres). The root's OFFSET is ignored, as pybvh and Blender do."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="latin-1")
-    except OSError as e:
-        raise MocapFormatError(p, None, f"cannot read BVH file: {e.strerror or e}") from None
-    validate_bvh_text(text, str(p))
+    validate_bvh_text(read_text(p, "BVH file"), str(p))
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

@@ -43,6 +43,8 @@ def convert_motion(
 ) -> Motion:
     if output.suffix.lower() != ".bvh":
         raise MotionManifoldError(f"{output}: output must be a .bvh file")
+    if output.is_dir():
+        raise MotionManifoldError(f"{output}: is a folder; name the .bvh file to write")
     if not output.parent.is_dir():
         raise MotionManifoldError(f"{output}: folder {output.parent} does not exist")
     motion = read_motion(source, asf, amc_fps, bvh_unit)

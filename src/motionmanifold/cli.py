@@ -109,9 +109,7 @@ def download(
         Path | None, typer.Option(help="Cache folder (default: $MOTIONMANIFOLD_CACHE or ~/.cache).")
     ] = None,
     force: Annotated[bool, typer.Option(help="Fetch again files already cached.")] = False,
-    mirror: Annotated[
-        str | None, typer.Option(help="Base URL of a CMU subjects mirror.")
-    ] = None,
+    mirror: Annotated[str | None, typer.Option(help="Base URL of a CMU subjects mirror.")] = None,
 ) -> None:
     """Fetch mocap trials from the CMU Graphics Lab site into a local cache."""
     from .errors import DownloadError
@@ -127,11 +125,72 @@ def download(
     typer.echo(f"use it with --data {folder} or MOTIONMANIFOLD_DATA={folder}", err=True)
 
 
+@app.command()
+def fit(
+    data: DataArg = None,
+    output: Annotated[Path, typer.Option("-o", "--output", help="Run folder to write.")] = Path(
+        "runs/manifold"
+    ),
+    data_opt: DataOpt = None,
+    latent_dim: Annotated[int, typer.Option(help="Latent dimension d.")] = 3,
+    inducing: Annotated[int | None, typer.Option(help="Sparse model with M inducing points.")] = None,
+    fps: Annotated[float, typer.Option(help="Frame rate of the poses (the paper: 60).")] = 60.0,
+    iters: Annotated[int, typer.Option(help="L-BFGS iterations.")] = 200,
+    seed: Annotated[int, typer.Option(help="Seed (random init, inducing points).")] = 0,
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    dims: Annotated[tuple[int, int], typer.Option(help="Latent dims to plot (0-based).")] = (0, 1),
+    force: Annotated[bool, typer.Option(help="Overwrite a run that already holds a manifold.")] = False,
+) -> None:
+    """Fit the GPLVM manifold to the pose frames (paper Section 2.1); writes RUN/."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .manifold.gplvm import GPLVMConfig
+    from .manifold.run import FitOptions, fit_run
+
+    _check_device(device)
+    cfg = GPLVMConfig(latent_dim=latent_dim, max_iters=iters, inducing=inducing, seed=seed, device=device)
+    opts = FitOptions(
+        out=output, data=_data_dir(data, data_opt), fps=fps, force=force, plot_dims=dims, gplvm=cfg
+    )
+    with Progress(
+        TextColumn("fit"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} it"),
+        TextColumn("objective {task.fields[objective]}"),
+        TimeElapsedColumn(),
+        transient=False,
+    ) as bar:
+        task = bar.add_task("fit", total=iters, objective="-")
+        manifold = fit_run(
+            opts, lambda h: bar.update(task, completed=h.iteration, objective=f"{h.objective:.1f}")
+        )
+    m = manifold.model
+    typer.echo(
+        f"wrote {output}: {m.X.shape[0]} frames -> d={latent_dim}, objective {m.objective:.1f}, "
+        f"{m.fit_seconds:.1f} s" + (f", jitter {m.jitter:.2g}" if m.jitter else "")
+    )
+
+
+def _check_device(device: str) -> None:
+    import torch
+
+    from .errors import MotionManifoldError
+
+    if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
+        raise MotionManifoldError(f"--device must be cpu or cuda, got {device!r}")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise MotionManifoldError("--device cuda: no CUDA device is available here")
+
+
 def main() -> None:
     try:
         app()
     except MotionManifoldError as e:
         typer.echo(f"motionmanifold: error: {e}", err=True)
+        sys.exit(2)
+    except OSError as e:  # a file system refusal (permissions, disk full) is the user's to fix
+        where = f": {e.filename}" if e.filename else ""
+        typer.echo(f"motionmanifold: error: {e.strerror or e}{where}", err=True)
         sys.exit(2)
     except KeyboardInterrupt:
         typer.echo("motionmanifold: interrupted", err=True)

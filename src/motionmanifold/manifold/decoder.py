@@ -1,0 +1,127 @@
+"""The GP decoder F_GP: pose mean (paper eq. 3) and variance (eq. 4) at any latent points.
+
+Both the exact and the sparse model predict with the same two precomputed matrices:
+
+    mean(x*) = k(x*, Z) W                      (eq. 3; exact: Z = X, W = K^-1 Y)
+    var(x*)  = k(x*, x*) - k(x*, Z) B k(Z, x*)  (eq. 4; exact: B = K^-1)
+
+For the sparse (Titsias/DTC) model, Sigma = (K_mm + sigma^-2 K_mn K_nm)^-1, W = sigma^-2 Sigma K_mn Y
+and B = K_mm^-1 - Sigma. W, B and the factorisation are computed once, after fitting; the forward
+pass is a differentiable torch function of x*, so losses can back-propagate through it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch import nn
+
+from .kernels import RBFParams, rbf
+from .linalg import robust_cholesky
+from .settings import DEFAULT_JITTER, DTYPE, JitterSettings
+
+
+class GPDecoder(nn.Module):
+    """Maps latent points (..., d) to standardized poses (..., D) and their variance (...,)."""
+
+    Z: torch.Tensor
+    W: torch.Tensor
+    B: torch.Tensor
+    log_variance: torch.Tensor
+    log_lengthscales: torch.Tensor
+    log_noise: torch.Tensor
+    columns: torch.Tensor
+    out_mean: torch.Tensor
+
+    def __init__(
+        self,
+        Z: torch.Tensor,
+        W: torch.Tensor,
+        B: torch.Tensor,
+        params: RBFParams,
+        columns: torch.Tensor,
+        out_mean: torch.Tensor,
+    ) -> None:
+        super().__init__()
+        self.register_buffer("Z", Z.detach().to(DTYPE))
+        self.register_buffer("W", W.detach().to(DTYPE))
+        self.register_buffer("B", B.detach().to(DTYPE))
+        self.register_buffer("log_variance", params.log_variance.detach().to(DTYPE))
+        self.register_buffer("log_lengthscales", params.log_lengthscales.detach().to(DTYPE))
+        self.register_buffer("log_noise", params.log_noise.detach().to(DTYPE))
+        self.register_buffer("columns", columns.detach().to(torch.long))
+        self.register_buffer("out_mean", out_mean.detach().to(DTYPE))
+
+    @classmethod
+    def from_training(
+        cls,
+        X: torch.Tensor,
+        Y: torch.Tensor,
+        params: RBFParams,
+        Z: torch.Tensor | None = None,
+        jitter: JitterSettings = DEFAULT_JITTER,
+        columns: NDArray[np.int64] | None = None,
+        out_dim: int | None = None,
+        out_mean: NDArray[np.float64] | None = None,
+    ) -> GPDecoder:
+        """Precompute W and B from the training latents X and poses Y (the fitted columns)."""
+        X = X.detach()
+        Y = Y.detach()
+        p = RBFParams(
+            params.log_variance.detach(), params.log_lengthscales.detach(), params.log_noise.detach()
+        )
+        eye = torch.eye
+        if Z is None:
+            K = rbf(X, X, p) + p.noise * eye(X.shape[0], dtype=X.dtype, device=X.device)
+            L = robust_cholesky(K, jitter).L
+            Kinv = torch.cholesky_inverse(L)
+            Zt, W, B = X, Kinv @ Y, Kinv
+        else:
+            Zt = Z.detach()
+            m = Zt.shape[0]
+            Kmm = rbf(Zt, Zt, p)
+            Lm = robust_cholesky(Kmm, jitter, what="inducing kernel").L
+            Kmn = rbf(Zt, X, p)
+            A = torch.linalg.solve_triangular(Lm, Kmn, upper=False) / p.noise.sqrt()
+            LB = robust_cholesky(eye(m, dtype=X.dtype, device=X.device) + A @ A.T, jitter).L
+            # Sigma = Lm^-T B^-1 Lm^-1
+            Lm_inv = torch.linalg.solve_triangular(Lm, eye(m, dtype=X.dtype, device=X.device), upper=False)
+            R = torch.linalg.solve_triangular(LB, Lm_inv, upper=False)
+            Sigma = R.T @ R
+            W = Sigma @ (Kmn @ Y) / p.noise
+            B = Lm_inv.T @ Lm_inv - Sigma
+        d_out = Y.shape[1] if out_dim is None else out_dim
+        cols = torch.arange(Y.shape[1]) if columns is None else torch.as_tensor(columns, dtype=torch.long)
+        mean = torch.zeros(d_out, dtype=DTYPE) if out_mean is None else torch.as_tensor(out_mean, dtype=DTYPE)
+        return cls(Zt, W, B, p, cols, mean.to(X.device))
+
+    @property
+    def params(self) -> RBFParams:
+        return RBFParams(self.log_variance, self.log_lengthscales, self.log_noise)
+
+    @property
+    def latent_dim(self) -> int:
+        return int(self.Z.shape[1])
+
+    @property
+    def out_dim(self) -> int:
+        return int(self.out_mean.shape[0])
+
+    def decode_mean(self, x: torch.Tensor) -> torch.Tensor:
+        """Pose mean K_x K^-1 Y (eq. 3), standardized, all D columns (constant ones at their value)."""
+        k = rbf(x.to(self.Z.dtype), self.Z, self.params)
+        fitted = k @ self.W
+        out = self.out_mean.expand(*fitted.shape[:-1], self.out_dim).clone()
+        out[..., self.columns] = fitted
+        return out
+
+    def decode_variance(self, x: torch.Tensor, include_noise: bool = False) -> torch.Tensor:
+        """Predictive variance k(x, x) - K_x^T K^-1 K_x (eq. 4), one value per latent point; low
+        variance means high confidence that the decoded pose is plausible."""
+        k = rbf(x.to(self.Z.dtype), self.Z, self.params)
+        var = (self.log_variance.exp() - ((k @ self.B) * k).sum(-1)).clamp_min(0.0)
+        return var + self.log_noise.exp() if include_noise else var
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.decode_mean(x), self.decode_variance(x)

@@ -1,0 +1,62 @@
+"""The RBF (squared exponential) kernel with ARD lengthscales, in torch float64.
+
+k(x, x') = s^2 exp(-1/2 sum_q (x_q - x'_q)^2 / l_q^2); the training covariance adds noise
+variance sigma^2 on the diagonal. Parameters live in log space so that optimisation is unconstrained.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+
+@dataclass(frozen=True)
+class RBFParams:
+    log_variance: torch.Tensor  # () signal variance s^2
+    log_lengthscales: torch.Tensor  # (d,)
+    log_noise: torch.Tensor  # () noise variance sigma^2
+
+    @property
+    def variance(self) -> torch.Tensor:
+        return self.log_variance.exp()
+
+    @property
+    def lengthscales(self) -> torch.Tensor:
+        return self.log_lengthscales.exp()
+
+    @property
+    def noise(self) -> torch.Tensor:
+        return self.log_noise.exp()
+
+    def to(self, device: torch.device | str) -> RBFParams:
+        return RBFParams(
+            self.log_variance.to(device), self.log_lengthscales.to(device), self.log_noise.to(device)
+        )
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "variance": float(self.variance),
+            "lengthscales": [float(v) for v in self.lengthscales],
+            "noise": float(self.noise),
+        }
+
+
+def scaled_sqdist(a: torch.Tensor, b: torch.Tensor, lengthscales: torch.Tensor) -> torch.Tensor:
+    """Squared distances between rows of ``a / l`` and ``b / l``, clamped at 0."""
+    a = a / lengthscales
+    b = b / lengthscales
+    d = (a * a).sum(-1)[..., :, None] + (b * b).sum(-1)[..., None, :] - 2.0 * a @ b.transpose(-1, -2)
+    return d.clamp_min(0.0)
+
+
+def rbf(a: torch.Tensor, b: torch.Tensor, p: RBFParams) -> torch.Tensor:
+    """Cross-covariance k(a, b) without noise."""
+    if torch.is_grad_enabled() and any(t.requires_grad for t in (a, b, p.log_variance, p.log_lengthscales)):
+        return p.variance * torch.exp(-0.5 * scaled_sqdist(a, b, p.lengthscales))
+    # no autograd: the same values in place, without N x N temporaries (the exact fit's hot path)
+    a = a / p.lengthscales
+    b = b / p.lengthscales
+    out = torch.mm(a, b.T) if a.dim() == 2 else a @ b.transpose(-1, -2)
+    out.mul_(2.0).sub_((a * a).sum(-1)[..., :, None]).sub_((b * b).sum(-1)[..., None, :]).clamp_max_(0.0)
+    return out.mul_(0.5).exp_().mul_(p.variance)

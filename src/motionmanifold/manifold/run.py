@@ -1,0 +1,108 @@
+"""``motionmanifold fit``: the process around the model. Reads the data, fits, and writes RUN/:
+
+- ``manifold.npz``  the fitted manifold (see :mod:`.io`)
+- ``config.json``   options, kernel, objective, jitter, timings, versions, data hashes
+- ``fit_log.csv``   objective per iteration
+- ``manifold.png``  the latent space over its GP variance
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import MotionManifoldError
+from ..features.frames import PoseFrames
+from ..fileio import atomic_open, atomic_write_bytes
+from ..mocap.dataset import load_dataset
+from ..provenance import provenance
+from ..viz.manifold_plot import plot_manifold
+from .gplvm import GPLVMConfig, IterationLog, fit_gplvm
+from .io import Manifold, save_manifold
+
+MANIFOLD_FILE = "manifold.npz"
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    out: Path
+    data: Path | None = None
+    fps: float = 60.0
+    force: bool = False
+    plot_dims: tuple[int, int] = (0, 1)
+    gplvm: GPLVMConfig = field(default_factory=GPLVMConfig)
+
+
+def fit_run(opts: FitOptions, progress: Callable[[IterationLog], None] | None = None) -> Manifold:
+    out = opts.out
+    if (out / MANIFOLD_FILE).exists() and not opts.force:
+        raise MotionManifoldError(f"{out} already holds a fitted manifold; pass --force to overwrite it")
+    d = opts.gplvm.latent_dim
+    if any(not 0 <= k < d for k in opts.plot_dims) or opts.plot_dims[0] == opts.plot_dims[1]:
+        raise MotionManifoldError(f"--dims {opts.plot_dims} must be two different dims in 0..{d - 1}")
+    dataset = load_dataset(opts.data, fps=opts.fps)
+    frames = PoseFrames.from_dataset(dataset)
+    out.mkdir(parents=True, exist_ok=True)
+    record: dict[str, object] = {
+        "stage": "manifold",
+        "status": "running",
+        "options": {"data": str(dataset.root), "fps": opts.fps, "plot_dims": list(opts.plot_dims)},
+        "gplvm": opts.gplvm.as_dict(),
+        "data": {
+            "trials": list(frames.names),
+            "frames": int(frames.Y.shape[0]),
+            "dim": int(frames.Y.shape[1]),
+        },
+        "data_hashes": dataset.hashes,
+        "provenance": provenance(),
+    }
+    _write_json(out / "config.json", record)
+    model = fit_gplvm(frames.Y, opts.gplvm, progress, segments=frames.bounds)
+    manifold = Manifold(model=model, frames=frames)
+    save_manifold(manifold, out / MANIFOLD_FILE)
+    _write_log(out / "fit_log.csv", model.history)
+    plot_manifold(
+        model.decoder,
+        model.X,
+        frames.bounds,
+        frames.names,
+        frames.speeds,
+        out / "manifold.png",
+        dims=opts.plot_dims,
+        title=f"GPLVM latent space (d={d}{', M=' + str(opts.gplvm.inducing) if opts.gplvm.inducing else ''})",
+    )
+    record.update(
+        status="done",
+        result={
+            "objective": model.objective,
+            "iterations": len(model.history) - 1,
+            "kernel": model.params.as_dict(),
+            "jitter": model.jitter,
+            "fit_seconds": model.fit_seconds,
+            "pose_hash": manifold.data_hash(),
+        },
+    )
+    _write_json(out / "config.json", record)
+    return manifold
+
+
+def _write_json(path: Path, payload: dict[str, object]) -> None:
+    with atomic_open(path) as fh:
+        json.dump(payload, fh, indent=2, default=str)
+        fh.write("\n")
+
+
+def _write_log(path: Path, history: tuple[IterationLog, ...]) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["iteration", "stage", "objective", "seconds"])
+    for h in history:
+        w.writerow([h.iteration, h.stage, f"{h.objective:.6f}", f"{h.seconds:.3f}"])
+    atomic_write_bytes(path, buf.getvalue().encode())
+
+
+__all__ = ["MANIFOLD_FILE", "FitOptions", "fit_run"]

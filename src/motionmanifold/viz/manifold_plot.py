@@ -1,0 +1,82 @@
+"""The latent space over its GP confidence (the paper's Fig. 3a): a variance heatmap behind the
+training paths, one colour per trial, legend ordered by speed."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from ..fileio import atomic_path
+from ..manifold.decoder import GPDecoder
+from .backend import pyplot
+
+
+def variance_grid(
+    decoder: GPDecoder, X: NDArray[np.float64], dims: tuple[int, int], resolution: int = 120, slices: int = 12
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """GP variance on a grid over latent ``dims``. With more than two latent dims, each cell shows
+    the lowest variance over ``slices`` values (quantiles of the training latents) of the other
+    dims: the best confidence reachable above that point of the plane."""
+    i, j = dims
+    lo, hi = X[:, [i, j]].min(axis=0), X[:, [i, j]].max(axis=0)
+    pad = 0.15 * (hi - lo)
+    gi = np.linspace(lo[0] - pad[0], hi[0] + pad[0], resolution)
+    gj = np.linspace(lo[1] - pad[1], hi[1] + pad[1], resolution)
+    A, B = np.meshgrid(gi, gj)
+    others = [k for k in range(X.shape[1]) if k not in dims]
+    qs = np.quantile(X[:, others], np.linspace(0.02, 0.98, slices), axis=0) if others else np.zeros((1, 0))
+    best = np.full(A.size, np.inf)
+    with torch.no_grad():
+        for q in qs:
+            pts = np.zeros((A.size, X.shape[1]))
+            pts[:, i], pts[:, j] = A.ravel(), B.ravel()
+            pts[:, others] = q
+            var = decoder.decode_variance(
+                torch.as_tensor(pts, dtype=decoder.Z.dtype, device=decoder.Z.device)
+            )
+            best = np.minimum(best, var.cpu().numpy())
+    return A, B, best.reshape(A.shape)
+
+
+def plot_manifold(
+    decoder: GPDecoder,
+    X: NDArray[np.float64],
+    bounds: Sequence[int],
+    names: Sequence[str],
+    speeds: Sequence[float],
+    path: str | Path,
+    dims: tuple[int, int] = (0, 1),
+    title: str = "",
+    paths: Sequence[tuple[str, NDArray[np.float64]]] = (),
+) -> None:
+    """Write the figure to ``path`` (PNG). ``bounds`` splits X into trials (in speed order);
+    ``paths`` adds extra latent paths (e.g. syntheses), drawn dashed."""
+    plt = pyplot()
+    A, B, var = variance_grid(decoder, X, dims)
+    fig, ax = plt.subplots(figsize=(8, 6.5), dpi=120)
+    # confidence = low variance; red high, blue low, as in the paper's Fig. 3a
+    mesh = ax.pcolormesh(
+        A, B, var, cmap="jet_r", shading="auto", vmin=0.0, vmax=float(decoder.log_variance.exp())
+    )
+    fig.colorbar(mesh, ax=ax, label="GP variance (eq. 4): red = high confidence, blue = low")
+    colours = plt.get_cmap("viridis")(np.linspace(0, 1, len(names)))
+    for k, (name, speed) in enumerate(zip(names, speeds, strict=True)):
+        seg = X[bounds[k] : bounds[k + 1]]
+        ax.plot(
+            seg[:, dims[0]], seg[:, dims[1]], "-", lw=1.2, color=colours[k], label=f"{name} ({speed:.2f} m/s)"
+        )
+        ax.plot(seg[0, dims[0]], seg[0, dims[1]], "o", ms=3, color=colours[k])
+    for label, p in paths:
+        ax.plot(p[:, dims[0]], p[:, dims[1]], "--", lw=1.5, label=label)
+    ax.set_xlabel(f"latent dim {dims[0] + 1}")
+    ax.set_ylabel(f"latent dim {dims[1] + 1}")
+    ax.set_title(title or "Latent manifold: training paths over the GP variance")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.25, 1.0), title="trial (slow to fast)")
+    fig.tight_layout()
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)

@@ -1,0 +1,74 @@
+"""``motionmanifold fit`` end to end on a small slice of the real data."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from PIL import Image
+
+from motionmanifold.manifold.io import load_manifold
+
+
+@pytest.fixture(scope="module")
+def slice_dir(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("slice")
+    for f in ("07.asf", "07_04.amc", "07_12.amc"):
+        shutil.copy(data_dir / f, d / f)
+    return d
+
+
+def fit(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "motionmanifold", "fit", *args], capture_output=True, text=True, timeout=300
+    )
+
+
+def test_fit_writes_a_complete_run(slice_dir: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    r = fit(str(slice_dir), "-o", str(run), "--iters", "8", "--seed", "3")
+    assert r.returncode == 0, r.stderr
+    for name in ("manifold.npz", "config.json", "fit_log.csv", "manifold.png"):
+        assert (run / name).is_file(), name
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["status"] == "done" and cfg["gplvm"]["seed"] == 3 and cfg["gplvm"]["latent_dim"] == 3
+    assert set(cfg["data_hashes"]) == {"07.asf", "07_04.amc", "07_12.amc"}
+    assert cfg["provenance"]["versions"]["torch"].startswith("2.13.0")
+    assert cfg["data"]["frames"] == 225 + 122
+    rows = list(csv.DictReader((run / "fit_log.csv").open()))
+    assert rows[-1]["stage"] == "full" and float(rows[-1]["objective"]) < float(rows[0]["objective"])
+    assert cfg["result"]["objective"] == pytest.approx(float(rows[-1]["objective"]), rel=1e-6)
+    img = Image.open(run / "manifold.png")
+    assert img.size[0] > 600 and img.size[1] > 500
+    m = load_manifold(run / "manifold.npz")
+    assert m.X.shape == (347, 3) and m.frames.names == ("07_04", "07_12")
+    assert torch.isfinite(m.decoder.decode_variance(torch.as_tensor(m.X))).all()
+
+
+def test_fit_is_reproducible_and_refuses_to_overwrite(slice_dir: Path, tmp_path: Path) -> None:
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert fit(str(slice_dir), "-o", str(a), "--iters", "4").returncode == 0
+    assert fit(str(slice_dir), "-o", str(b), "--iters", "4").returncode == 0
+    assert (load_manifold(a / "manifold.npz").X == load_manifold(b / "manifold.npz").X).all()
+    again = fit(str(slice_dir), "-o", str(a), "--iters", "4")
+    assert again.returncode == 2 and "--force" in again.stderr and "Traceback" not in again.stderr
+    assert fit(str(slice_dir), "-o", str(a), "--iters", "2", "--force").returncode == 0
+
+
+def test_fit_bad_options(slice_dir: Path, tmp_path: Path) -> None:
+    r = fit(str(slice_dir), "-o", str(tmp_path / "r"), "--latent-dim", "0")
+    assert r.returncode == 2 and "latent-dim" in r.stderr
+    r = fit(str(slice_dir), "-o", str(tmp_path / "r"), "--inducing", "100000")
+    assert r.returncode == 2 and "inducing" in r.stderr
+    if not torch.cuda.is_available():
+        r = fit(str(slice_dir), "-o", str(tmp_path / "r"), "--device", "cuda")
+        assert r.returncode == 2 and "CUDA" in r.stderr
+    r = fit(str(slice_dir), "-o", str(tmp_path / "r"), "--dims", "0", "5")
+    assert r.returncode == 2 and "dims" in r.stderr
+    assert not (tmp_path / "r" / "manifold.npz").exists()

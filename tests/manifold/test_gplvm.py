@@ -1,0 +1,183 @@
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from motionmanifold.errors import MotionManifoldError
+from motionmanifold.manifold.decoder import GPDecoder
+from motionmanifold.manifold.gplvm import (
+    GPLVMConfig,
+    exact_objective_and_grad,
+    fit_gplvm,
+    pca,
+    sparse_objective,
+)
+from motionmanifold.manifold.kernels import RBFParams, rbf
+from motionmanifold.manifold.linalg import CholeskyError, robust_cholesky
+
+D64 = torch.float64
+
+
+def toy(n: int = 60, D: int = 5, seed: int = 0) -> np.ndarray:
+    """A noisy loop in D dims: the latent structure of walking, small."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    basis = rng.normal(size=(2, D))
+    return np.stack([np.cos(t), np.sin(t)], axis=1) @ basis + 0.05 * rng.normal(size=(n, D))
+
+
+def params(d: int, var: float = 1.3, ell: float = 0.8, noise: float = 0.05) -> RBFParams:
+    return RBFParams(
+        torch.tensor(math.log(var), dtype=D64),
+        torch.full((d,), math.log(ell), dtype=D64) + torch.arange(d, dtype=D64) * 0.1,
+        torch.tensor(math.log(noise), dtype=D64),
+    )
+
+
+def reference_objective(X: torch.Tensor, p: RBFParams, Y: torch.Tensor) -> torch.Tensor:
+    """The textbook formula, by autograd-friendly torch ops."""
+    n, D = Y.shape
+    K = rbf(X, X, p) + p.noise * torch.eye(n, dtype=D64)
+    L = torch.linalg.cholesky(K)
+    alpha = torch.cholesky_solve(Y, L)
+    nll = D * torch.log(L.diagonal()).sum() + 0.5 * (Y * alpha).sum() + 0.5 * n * D * math.log(2 * math.pi)
+    return nll + 0.5 * (X * X).sum() + 0.5 * X.numel() * math.log(2 * math.pi)
+
+
+def test_analytic_gradient_matches_finite_differences() -> None:
+    Y = torch.as_tensor(toy(25, 4), dtype=D64)
+    X = torch.as_tensor(pca(Y.numpy(), 2)[0], dtype=D64) * 0.7
+    p = params(2)
+    value, dX, dth, _ = exact_objective_and_grad(X, p, Y)
+    assert value == pytest.approx(float(reference_objective(X, p, Y)), rel=1e-12)
+    theta = torch.cat([p.log_variance[None], p.log_lengthscales, p.log_noise[None]])
+    h = 1e-6
+    for i, j in [(0, 0), (3, 1), (24, 0)]:
+        Xp, Xm = X.clone(), X.clone()
+        Xp[i, j] += h
+        Xm[i, j] -= h
+        fd = (float(reference_objective(Xp, p, Y)) - float(reference_objective(Xm, p, Y))) / (2 * h)
+        assert float(dX[i, j]) == pytest.approx(fd, rel=1e-5, abs=1e-6)
+    for k in range(theta.numel()):
+        tp, tm = theta.clone(), theta.clone()
+        tp[k] += h
+        tm[k] -= h
+
+        def f(t: torch.Tensor) -> float:
+            return float(reference_objective(X, RBFParams(t[0], t[1:3], t[3]), Y))
+
+        assert float(dth[k]) == pytest.approx((f(tp) - f(tm)) / (2 * h), rel=1e-5, abs=1e-6)
+
+
+def test_sparse_bound_is_exact_when_inducing_points_are_the_data() -> None:
+    Y = torch.as_tensor(toy(30, 4), dtype=D64)
+    X = torch.as_tensor(pca(Y.numpy(), 2)[0], dtype=D64)
+    p = params(2, noise=0.1)
+    exact, *_ = exact_objective_and_grad(X, p, Y)
+    bound, _ = sparse_objective(X, X.clone(), p, Y)
+    assert float(bound) == pytest.approx(exact, rel=1e-8)
+    # with fewer inducing points the bound is an upper bound of the negative log likelihood
+    fewer, _ = sparse_objective(X, X[::3].clone(), p, Y)
+    assert float(fewer) > exact
+
+
+def test_fit_improves_on_pca_and_reconstructs() -> None:
+    Y = toy(80, 6)
+    fit = fit_gplvm(Y, GPLVMConfig(latent_dim=2, max_iters=60))
+    assert fit.objective < fit.history[0].objective
+    objs = [h.objective for h in fit.history]
+    assert all(b <= a + 1e-6 for a, b in itertools.pairwise(objs))  # L-BFGS never goes up
+    Yhat = fit.decoder.decode_mean(torch.as_tensor(fit.X)).numpy()
+    scores, loadings, mean = pca(Y, 2)
+    err_gp = np.sqrt(((Yhat - Y) ** 2).mean())
+    err_pca = np.sqrt(((scores @ loadings + mean - Y) ** 2).mean())
+    assert err_gp < err_pca
+    assert 1e-4 <= float(fit.params.noise) < 0.1  # noise floor respected; it learns the 0.05^2 noise scale
+
+
+def test_warm_start_uses_segments() -> None:
+    Y = np.concatenate([toy(64, 5, seed=1), toy(48, 5, seed=2)])
+    fit = fit_gplvm(
+        Y,
+        GPLVMConfig(latent_dim=2, max_iters=10, warm_start_stride=4, warm_start_iters=20),
+        segments=[0, 64, 112],
+    )
+    stages = [h.stage for h in fit.history]
+    assert stages[0] == "coarse" and stages[-1] == "full" and "coarse" in stages and fit.X.shape == (112, 2)
+    with pytest.raises(MotionManifoldError, match="segments"):
+        fit_gplvm(Y, GPLVMConfig(latent_dim=2, max_iters=1), segments=[0, 50])
+
+
+def test_decoder_mean_and_variance_match_the_formulas() -> None:
+    Y = torch.as_tensor(toy(40, 3), dtype=D64)
+    X = torch.as_tensor(pca(Y.numpy(), 2)[0], dtype=D64)
+    p = params(2)
+    dec = GPDecoder.from_training(X, Y, p)
+    xs = torch.randn(7, 2, dtype=D64)
+    K = rbf(X, X, p) + p.noise * torch.eye(40, dtype=D64)
+    Ks = rbf(xs, X, p)
+    mean = Ks @ torch.linalg.solve(K, Y)  # eq. 3
+    var = p.variance - (Ks * torch.linalg.solve(K, Ks.T).T).sum(-1)  # eq. 4
+    torch.testing.assert_close(dec.decode_mean(xs), mean)
+    torch.testing.assert_close(dec.decode_variance(xs), var)
+    # confidence is high on the data, low far from it
+    assert float(dec.decode_variance(X).max()) < 0.2 * float(p.variance)
+    assert float(dec.decode_variance(torch.full((1, 2), 10.0, dtype=D64))) == pytest.approx(float(p.variance))
+    # gradients flow through the decoder (the dynamics loss needs them)
+    x = xs.clone().requires_grad_(True)
+    dec.decode_mean(x).sum().backward()
+    assert x.grad is not None and bool(torch.isfinite(x.grad).all()) and float(x.grad.abs().sum()) > 0
+
+
+def test_sparse_decoder_equals_exact_with_all_points_inducing() -> None:
+    Y = torch.as_tensor(toy(30, 3), dtype=D64)
+    X = torch.as_tensor(pca(Y.numpy(), 2)[0], dtype=D64)
+    p = params(2, noise=0.1)
+    exact = GPDecoder.from_training(X, Y, p)
+    sparse = GPDecoder.from_training(X, Y, p, Z=X.clone())
+    xs = torch.randn(9, 2, dtype=D64)
+    torch.testing.assert_close(sparse.decode_mean(xs), exact.decode_mean(xs), rtol=1e-6, atol=1e-8)
+    torch.testing.assert_close(sparse.decode_variance(xs), exact.decode_variance(xs), rtol=1e-6, atol=1e-8)
+
+
+def test_decoder_restores_constant_columns() -> None:
+    Y = toy(50, 4)
+    Y = np.concatenate([Y, np.full((50, 1), 0.25)], axis=1)
+    fit = fit_gplvm(Y, GPLVMConfig(latent_dim=2, max_iters=5))
+    out = fit.decoder.decode_mean(torch.zeros(3, 2, dtype=D64))
+    assert out.shape == (3, 5)
+    torch.testing.assert_close(out[:, 4], torch.full((3,), 0.25, dtype=D64))
+
+
+def test_jitter_escalation_reports_and_fails_cleanly() -> None:
+    X = torch.zeros(5, 2, dtype=D64)  # five identical points: a rank-one kernel
+    K = rbf(X, X, params(2))
+    f = robust_cholesky(K)
+    assert f.jitter > 0
+    torch.testing.assert_close(f.L @ f.L.T, K + f.jitter * torch.eye(5, dtype=D64))
+    with pytest.raises(CholeskyError, match="NaN"):
+        robust_cholesky(torch.full((3, 3), float("nan"), dtype=D64))
+    with pytest.raises(CholeskyError, match="not positive definite"):
+        robust_cholesky(-torch.eye(3, dtype=D64))
+
+
+def test_bad_input_is_refused() -> None:
+    with pytest.raises(MotionManifoldError, match="NaN"):
+        fit_gplvm(np.full((10, 3), np.nan))
+    with pytest.raises(MotionManifoldError, match="inducing"):
+        fit_gplvm(toy(10, 3), GPLVMConfig(inducing=20))
+    with pytest.raises(MotionManifoldError, match="latent-dim"):
+        GPLVMConfig(latent_dim=0)
+
+
+def test_sparse_fit_runs_and_learns() -> None:
+    Y = toy(200, 5)
+    fit = fit_gplvm(Y, GPLVMConfig(latent_dim=2, inducing=20, max_iters=40))
+    assert fit.Z is not None and fit.Z.shape == (20, 2)
+    assert fit.objective < fit.history[0].objective
+    Yhat = fit.decoder.decode_mean(torch.as_tensor(fit.X)).numpy()
+    assert np.sqrt(((Yhat - Y) ** 2).mean()) < 0.5 * Y.std()

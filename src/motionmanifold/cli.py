@@ -135,9 +135,13 @@ def fit(
     latent_dim: Annotated[int, typer.Option(help="Latent dimension d.")] = 3,
     inducing: Annotated[int | None, typer.Option(help="Sparse model with M inducing points.")] = None,
     fps: Annotated[float, typer.Option(help="Frame rate of the poses (the paper: 60).")] = 60.0,
-    iters: Annotated[int, typer.Option(help="L-BFGS iterations.")] = 200,
+    iters: Annotated[int, typer.Option(help="L-BFGS iterations at full resolution.")] = 80,
     seed: Annotated[int, typer.Option(help="Seed (random init, inducing points).")] = 0,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    back_constraint: Annotated[
+        int,
+        typer.Option(help="Kernel back-constraint X = K(Y, Y_basis) A with this many basis poses (0: off)."),
+    ] = 0,
     dims: Annotated[tuple[int, int], typer.Option(help="Latent dims to plot (0-based).")] = (0, 1),
     force: Annotated[bool, typer.Option(help="Overwrite a run that already holds a manifold.")] = False,
 ) -> None:
@@ -148,7 +152,14 @@ def fit(
     from .manifold.run import FitOptions, fit_run
 
     _check_device(device)
-    cfg = GPLVMConfig(latent_dim=latent_dim, max_iters=iters, inducing=inducing, seed=seed, device=device)
+    cfg = GPLVMConfig(
+        latent_dim=latent_dim,
+        max_iters=iters,
+        inducing=inducing,
+        seed=seed,
+        device=device,
+        back_constraint_basis=back_constraint,
+    )
     opts = FitOptions(
         out=output, data=_data_dir(data, data_opt), fps=fps, force=force, plot_dims=dims, gplvm=cfg
     )
@@ -160,7 +171,8 @@ def fit(
         TimeElapsedColumn(),
         transient=False,
     ) as bar:
-        task = bar.add_task("fit", total=iters, objective="-")
+        warm = cfg.inducing is None and cfg.back_constraint_basis == 0 and cfg.warm_start_stride > 1
+        task = bar.add_task("fit", total=iters + (cfg.warm_start_iters if warm else 0), objective="-")
         manifold = fit_run(
             opts, lambda h: bar.update(task, completed=h.iteration, objective=f"{h.objective:.1f}")
         )

@@ -113,18 +113,22 @@ def test_standardization(dataset60: MocapDataset) -> None:
     assert frames.names == dataset60.names and frames.bounds[-1] == 2179
     np.testing.assert_allclose(frames.Y.mean(axis=0), 0.0, atol=1e-9)
     groups = frames.layout.groups()
+    weights = frames.layout.group_weights(frames.skeleton)
     assert sum(g.stop - g.start for g in groups) == frames.layout.dim
-    for g in groups:
+    for g, w in zip(groups, weights, strict=True):
         block = frames.Y[:, g]
         if np.all(frames.stats.std[g] == 1.0) and block.var() < 1e-12:
             continue  # a joint that never moves maps to 0
-        # one scale per group: unit mean variance, and the block's internal proportions kept
-        assert block.var(axis=0).mean() == pytest.approx(1.0, rel=1e-9)
+        # one scale per group: mean variance weight^2, and the block's internal proportions kept
+        assert block.var(axis=0).mean() == pytest.approx(w**2, rel=1e-9)
         assert np.ptp(frames.stats.std[g]) == 0.0
+    # the hip swings the whole leg, a finger only itself: Y distances follow body displacement
+    w_of = dict(zip(["root"] * 5 + list(frames.layout.joint_names), weights, strict=True))
+    assert w_of["lfemur"] > 0.6 > 0.1 > w_of["lfingers"] and w_of["lowerback"] > w_of["head"]
     # the near-constant cosine of the upper back's small rotation is not inflated to unit variance
     k = frames.layout.columns().index("upperback.r6d4")
     assert frames.Y[:, k].std() < 0.2
-    stats = FeatureStats.fit(frames.stats.unstandardize(frames.Y), groups)
+    stats = FeatureStats.fit(frames.stats.unstandardize(frames.Y), groups, weights)
     np.testing.assert_allclose(stats.mean, frames.stats.mean, atol=1e-9)
     np.testing.assert_allclose(stats.std, frames.stats.std, rtol=1e-9)
     # decoding a trial's rows restores the trial

@@ -181,3 +181,28 @@ def test_sparse_fit_runs_and_learns() -> None:
     assert fit.objective < fit.history[0].objective
     Yhat = fit.decoder.decode_mean(torch.as_tensor(fit.X)).numpy()
     assert np.sqrt(((Yhat - Y) ** 2).mean()) < 0.5 * Y.std()
+
+
+def test_back_constraint_maps_equal_poses_to_equal_latents() -> None:
+    Y = toy(60, 5)
+    Y = np.concatenate([Y, Y[[5, 17]]])  # two poses seen twice, at other times
+    fit = fit_gplvm(Y, GPLVMConfig(latent_dim=2, max_iters=30, back_constraint_basis=40))
+    np.testing.assert_allclose(fit.X[60], fit.X[5], atol=1e-10)
+    np.testing.assert_allclose(fit.X[61], fit.X[17], atol=1e-10)
+    assert fit.objective < fit.history[0].objective
+    free = fit_gplvm(Y, GPLVMConfig(latent_dim=2, max_iters=30))
+    assert np.linalg.norm(free.X[60] - free.X[5]) > 1e-6  # without it nothing ties them
+
+
+def test_temporal_prior_gradient() -> None:
+    from motionmanifold.manifold.gplvm import temporal_prior
+
+    X = torch.randn(6, 2, dtype=D64)
+    links = torch.tensor([1.0, 1.0, 0.0, 1.0, 1.0], dtype=D64)  # two trials: rows 0-2 and 3-5
+    value, grad = temporal_prior(X, links, 3.0)
+    expected = 1.5 * sum(float(((X[t + 1] - X[t]) ** 2).sum()) for t in (0, 1, 3, 4))
+    assert value == pytest.approx(expected)
+    Xg = X.clone().requires_grad_(True)
+    d = (Xg[1:] - Xg[:-1]) * links[:, None]
+    (1.5 * (d * d).sum()).backward()
+    torch.testing.assert_close(grad, Xg.grad)

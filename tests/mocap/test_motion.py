@@ -88,3 +88,10 @@ def test_forward_speed() -> None:
     m = spin(50, 50.0)
     # the root rotation is the identity (heading 0, facing +z) while it moves along +x: speed is lateral
     assert abs(m.mean_forward_speed()) < 1e-12
+
+
+def test_lever_arms() -> None:
+    sk = chain()
+    # a moves b (1 m away) and b's end site (1.5 m along z from a); b moves only its end site
+    np.testing.assert_allclose(sk.lever_arms(), [np.hypot(1.0, 1.5), 1.5, 0.5])
+    np.testing.assert_allclose(sk.rest_positions()[2], [0, 1, 1])

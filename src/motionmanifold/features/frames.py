@@ -44,7 +44,7 @@ class PoseFrames:
         layout = FeatureLayout.for_skeleton(first.skeleton)
         encoded = [encode(m, layout) for m in motions]
         raw = np.concatenate([f for f, _ in encoded])
-        stats = FeatureStats.fit(raw, layout.groups())
+        stats = FeatureStats.fit(raw, layout.groups(), layout.group_weights(first.skeleton))
         bounds = tuple(int(b) for b in np.cumsum([0] + [m.n_frames for m in motions]))
         return cls(
             names=tuple(m.name for m in motions),

@@ -66,6 +66,14 @@ class FeatureLayout:
         blocks = [ROOT_TILT] + [self.joint_columns(n) for n in self.joint_names]
         return singles + blocks
 
+    def group_weights(self, skeleton: Skeleton) -> list[float]:
+        """Relative weight of each group of :meth:`groups`: 1 for the root's scalars and its tilt,
+        and for a joint its lever arm over the largest one, so that distances in Y approximate how
+        far the body moves (a finger's rotation noise does not count as much as the hip's swing)."""
+        lever = skeleton.lever_arms()
+        top = float(lever.max()) or 1.0
+        return [1.0] * (len(ROOT_COLUMNS) + 1) + [float(lever[j]) / top for j in self.joint_indices]
+
     def columns(self) -> list[str]:
         cols = list(ROOT_COLUMNS) + [f"root.r6d{i}" for i in range(6)]
         cols += [f"{n}.r6d{i}" for n in self.joint_names for i in range(6)]
@@ -130,19 +138,26 @@ def decode(
 class FeatureStats:
     """Per-channel mean and scale. The scale is shared within each group of
     :meth:`FeatureLayout.groups`: a 6D block keeps its geometry, and a near-constant component
-    (the cosine of a small rotation) is not blown up to unit variance. A constant group gets scale 1
+    (the cosine of a small rotation) is not blown up to unit variance. Each group is scaled to mean
+    variance ``weight^2`` (see :meth:`FeatureLayout.group_weights`); a constant group gets scale 1
     and so maps to 0."""
 
     mean: Array
     std: Array
 
     @classmethod
-    def fit(cls, features: Array, groups: list[slice] | None = None) -> FeatureStats:
+    def fit(
+        cls, features: Array, groups: list[slice] | None = None, weights: list[float] | None = None
+    ) -> FeatureStats:
         f = np.asarray(features, dtype=np.float64)
         var = f.var(axis=0)
         std = np.sqrt(var)
-        for g in groups or []:
+        groups = groups or []
+        weights = weights or [1.0] * len(groups)
+        for g, w in zip(groups, weights, strict=True):
             std[g] = np.sqrt(var[g].mean())
+            if std[g][0] >= STD_FLOOR:
+                std[g] /= w
         return cls(f.mean(axis=0), np.where(std < STD_FLOOR, 1.0, std))
 
     def standardize(self, features: Array) -> Array:

@@ -36,7 +36,7 @@ LOG2PI = math.log(2.0 * math.pi)
 @dataclass(frozen=True)
 class GPLVMConfig:
     latent_dim: int = 3
-    max_iters: int = 200
+    max_iters: int = 80
     inducing: int | None = None  # None: exact model; M: sparse with M inducing points
     init: str = "pca"  # "pca" or "random"
     init_variance: float = 1.0
@@ -46,6 +46,11 @@ class GPLVMConfig:
     warm_start_stride: int = 4  # exact model: first fit every s-th frame (1 = no warm start)
     warm_start_iters: int = 300
     latent_prior: bool = True
+    # GPDM-like random-walk prior on each trial's latent path, w/2 sum ||x_t+1 - x_t||^2 (0 = off)
+    temporal_smoothness: float = 0.0
+    # kernel back-constraint X = K(Y, Y_basis) A: similar poses get nearby latents (0 = off)
+    back_constraint_basis: int = 0
+    back_constraint_scale: float = 1.0  # times the median distance between basis poses
     seed: int = 0
     device: str = "cpu"
     jitter: JitterSettings = field(default_factory=JitterSettings)
@@ -57,6 +62,8 @@ class GPLVMConfig:
             raise MotionManifoldError(f"max_iters must be >= 0, got {self.max_iters}")
         if self.inducing is not None and self.inducing < 2:
             raise MotionManifoldError(f"--inducing must be at least 2, got {self.inducing}")
+        if self.back_constraint_basis < 0:
+            raise MotionManifoldError(f"--back-constraint must be >= 0, got {self.back_constraint_basis}")
         if self.init not in ("pca", "random"):
             raise MotionManifoldError(f"init must be 'pca' or 'random', got {self.init!r}")
 
@@ -201,6 +208,16 @@ def sparse_objective(
     return neg_bound, f.jitter
 
 
+def temporal_prior(X: torch.Tensor, links: torch.Tensor, weight: float) -> tuple[float, torch.Tensor]:
+    """Random-walk prior on latent paths: w/2 sum ||x_{t+1} - x_t||^2 over the ``links`` (N-1,)
+    that join frames of the same trial; returns the value and its gradient wrt X."""
+    diff = (X[1:] - X[:-1]) * links[:, None]
+    grad = torch.zeros_like(X)
+    grad[1:] += weight * diff
+    grad[:-1] -= weight * diff
+    return 0.5 * weight * float((diff * diff).sum()), grad
+
+
 def fit_gplvm(
     Y: NDArray[np.float64],
     config: GPLVMConfig = GPLVMConfig(),
@@ -244,10 +261,23 @@ def fit_gplvm(
     start = time.perf_counter()
     jitter = 0.0
     stride = cfg.warm_start_stride
-    if cfg.inducing is None and stride > 1 and cfg.warm_start_iters > 0 and n >= 4 * stride:
+    warm = cfg.inducing is None and cfg.back_constraint_basis == 0 and cfg.warm_start_iters > 0
+    if warm and stride > 1 and n >= 4 * stride:
         idx = _coarse_rows(bounds_list, stride)
+        # the coarse rows are ``stride`` frames apart: a random walk's step variance grows with it
         Xc, _, thc, _, jit = _optimize(
-            Yt[idx], X0[idx], None, theta0, cfg, cfg.warm_start_iters, "coarse", history, start, progress
+            Yt[idx],
+            X0[idx],
+            None,
+            theta0,
+            cfg,
+            cfg.warm_start_iters,
+            "coarse",
+            history,
+            start,
+            progress,
+            _links(idx, bounds_list, device),
+            cfg.temporal_smoothness / stride,
         )
         X0 = _interpolate_rows(Xc, idx, bounds_list, n)
         theta0, jitter = thc, jit
@@ -256,7 +286,18 @@ def fit_gplvm(
         rng = np.random.default_rng(cfg.seed)
         Z0 = X0[np.sort(rng.choice(n, size=cfg.inducing, replace=False))]
     X_np, Z_np, theta, final, jit = _optimize(
-        Yt, X0, Z0, theta0, cfg, cfg.max_iters, "full", history, start, progress
+        Yt,
+        X0,
+        Z0,
+        theta0,
+        cfg,
+        cfg.max_iters,
+        "full",
+        history,
+        start,
+        progress,
+        _links(np.arange(n), bounds_list, device),
+        cfg.temporal_smoothness,
     )
     seconds = time.perf_counter() - start
     th = torch.as_tensor(theta, dtype=DTYPE, device=device)
@@ -274,6 +315,12 @@ def fit_gplvm(
         fit_seconds=seconds,
         decoder=make_decoder(Xt, Yn, p, Zt, cfg.jitter),
     )
+
+
+def _links(rows: NDArray[np.int64], bounds: list[int], device: torch.device) -> torch.Tensor:
+    """1.0 where consecutive rows belong to the same trial, else 0.0."""
+    trial = np.searchsorted(np.asarray(bounds), rows, side="right")
+    return torch.as_tensor((trial[1:] == trial[:-1]).astype(np.float64), dtype=DTYPE, device=device)
 
 
 def _coarse_rows(bounds: list[int], stride: int) -> NDArray[np.int64]:
@@ -310,26 +357,52 @@ def _optimize(
     history: list[IterationLog],
     start: float,
     progress: Callable[[IterationLog], None] | None,
+    links: torch.Tensor,
+    smoothness: float,
+    basis: torch.Tensor | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None, NDArray[np.float64], float, float]:
-    """L-BFGS-B over [X, Z, log params]; returns X, Z, params, final objective, largest jitter."""
+    """L-BFGS-B over [latents, Z, log params]; returns X, Z, params, final objective, largest jitter.
+
+    The latents are X itself, or, with a back-constraint ``basis`` B (N, M), the weights A (M, d)
+    of X = B A, so that similar poses keep nearby latent points.
+    """
     device = Yt.device
-    n, d = X0.shape
-    n_x = n * d
+    d = X0.shape[1]
+    if basis is None:
+        lat0 = X0
+    else:  # the weights whose X is closest to the start, lightly ridged
+        B = basis.cpu().numpy()
+        lat0 = np.linalg.solve(B.T @ B + 1e-6 * np.eye(B.shape[1]), B.T @ X0)
+    n_lat = lat0.size
     n_z = 0 if Z0 is None else Z0.size
     jitter_seen = [0.0]
 
+    def latents(t: torch.Tensor) -> torch.Tensor:
+        lat = t[:n_lat].reshape(-1, d)
+        return lat if basis is None else basis @ lat
+
     def fun(v: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
         t = torch.as_tensor(v, dtype=DTYPE, device=device)
+        th = t[n_lat + n_z :]
+        p = RBFParams(th[0], th[1 : 1 + d], th[1 + d])
+        X = latents(t)
         if Z0 is None:
-            X, th = t[:n_x].reshape(n, d), t[n_x:]
-            p = RBFParams(th[0], th[1 : 1 + d], th[1 + d])
             value, dX, dth, jit = exact_objective_and_grad(X, p, Yt, cfg.latent_prior, cfg.jitter)
-            grad = torch.cat([dX.reshape(-1), dth])
+            if smoothness > 0:
+                pv, pg = temporal_prior(X, links, smoothness)
+                value, dX = value + pv, dX + pg
+            dlat = dX if basis is None else basis.T @ dX
+            grad = torch.cat([dlat.reshape(-1), dth])
         else:
             t = t.clone().requires_grad_(True)
-            X, Z, th = t[:n_x].reshape(n, d), t[n_x : n_x + n_z].reshape(-1, d), t[n_x + n_z :]
+            th = t[n_lat + n_z :]
             p = RBFParams(th[0], th[1 : 1 + d], th[1 + d])
+            X = latents(t)
+            Z = t[n_lat : n_lat + n_z].reshape(-1, d)
             obj, jit = sparse_objective(X, Z, p, Yt, cfg.latent_prior, cfg.jitter)
+            if smoothness > 0:
+                diff = (X[1:] - X[:-1]) * links[:, None]
+                obj = obj + 0.5 * smoothness * (diff * diff).sum()
             (grad,) = torch.autograd.grad(obj, t)
             value = float(obj.detach())
         if not math.isfinite(value):
@@ -339,7 +412,7 @@ def _optimize(
         jitter_seen[0] = max(jitter_seen[0], jit)
         return value, grad.detach().cpu().numpy().astype(np.float64)
 
-    v0 = np.concatenate([X0.ravel(), np.zeros(0) if Z0 is None else Z0.ravel(), theta0])
+    v0 = np.concatenate([lat0.ravel(), np.zeros(0) if Z0 is None else Z0.ravel(), theta0])
     value = fun(v0)[0]
 
     def log(value: float) -> None:
@@ -364,6 +437,15 @@ def _optimize(
             options={"maxiter": max_iters, "maxfun": 2 * max_iters + 20, "ftol": 1e-12, "gtol": 1e-8},
         )
         v, value = np.asarray(res.x, dtype=np.float64), float(res.fun)
-    X = v[:n_x].reshape(n, d).copy()
-    Z = None if Z0 is None else v[n_x : n_x + n_z].reshape(-1, d).copy()
-    return X, Z, v[n_x + n_z :].copy(), value, jitter_seen[0]
+    X = latents(torch.as_tensor(v, dtype=DTYPE, device=device)).cpu().numpy().copy()
+    Z = None if Z0 is None else v[n_lat : n_lat + n_z].reshape(-1, d).copy()
+    return X, Z, v[n_lat + n_z :].copy(), value, jitter_seen[0]
+
+
+def back_constraint_basis(Y: torch.Tensor, rows: NDArray[np.int64], scale: float) -> torch.Tensor:
+    """RBF features k(y_i, y_b) (N, M) on the pose space, lengthscale ``scale`` times the median
+    distance between basis poses (Lawrence and Quinonero-Candela 2006's kernel back-constraint)."""
+    Yb = Y[torch.as_tensor(rows, device=Y.device)]
+    dist = torch.cdist(Yb, Yb)
+    ell = scale * float(dist[dist > 0].median())
+    return torch.exp(-0.5 * (torch.cdist(Y, Yb) / ell) ** 2)

@@ -71,6 +71,27 @@ class Skeleton:
         """Joints that have at least one rotational dof (the root always counts)."""
         return tuple(j for j in range(self.n_joints) if j == 0 or self.dofs[j])
 
+    def rest_positions(self) -> NDArray[np.float64]:
+        """Joint positions (J, 3) in the rest pose, root at the origin."""
+        pos = np.zeros((self.n_joints, 3))
+        for j in range(1, self.n_joints):
+            pos[j] = pos[self.parents[j]] + self.offsets[j]
+        return pos
+
+    def lever_arms(self) -> NDArray[np.float64]:
+        """Per joint, the rest-pose distance to the farthest joint or end site it moves (m): how far
+        a small rotation of that joint displaces the body, per radian."""
+        rest = self.rest_positions()
+        points = [(j, rest[j]) for j in range(self.n_joints)]
+        points += [(j, rest[j] + off) for j, off in self.end_sites.items()]
+        reach = np.zeros(self.n_joints)
+        for owner, p in points:
+            a = owner
+            while a != -1:  # every ancestor of the point (itself included) moves it
+                reach[a] = max(reach[a], float(np.linalg.norm(p - rest[a])))
+                a = self.parents[a]
+        return reach
+
     def same_topology(self, other: Skeleton, atol: float = 1e-6) -> bool:
         return (
             self.names == other.names

@@ -2,18 +2,15 @@
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 from ..errors import MocapFormatError
-
-_NEWLINE = re.compile(r"\r\n|\r|\n")
 
 
 def text_lines(text: str) -> list[str]:
     """Lines split at CR, LF or CRLF only: unlike ``str.splitlines`` a form feed or a cp1252
     ellipsis (0x85) in a comment neither splits it nor shifts every later line number."""
-    lines = _NEWLINE.split(text)
+    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
     if lines and lines[-1] == "":
         lines.pop()
     return lines

@@ -16,30 +16,26 @@ from .backend import pyplot
 
 
 def variance_grid(
-    decoder: GPDecoder, X: NDArray[np.float64], dims: tuple[int, int], resolution: int = 120, slices: int = 12
+    decoder: GPDecoder, X: NDArray[np.float64], dims: tuple[int, int], resolution: int = 120
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """GP variance on a grid over latent ``dims``. With more than two latent dims, each cell shows
-    the lowest variance over ``slices`` values (quantiles of the training latents) of the other
-    dims: the best confidence reachable above that point of the plane."""
+    """GP variance on a grid over latent ``dims``. With more than two latent dims, each grid point
+    takes its other coordinates from the training latent nearest to it in the plotted plane: the
+    confidence on the sheet that the data spans."""
     i, j = dims
     lo, hi = X[:, [i, j]].min(axis=0), X[:, [i, j]].max(axis=0)
     pad = 0.15 * (hi - lo)
     gi = np.linspace(lo[0] - pad[0], hi[0] + pad[0], resolution)
     gj = np.linspace(lo[1] - pad[1], hi[1] + pad[1], resolution)
     A, B = np.meshgrid(gi, gj)
-    others = [k for k in range(X.shape[1]) if k not in dims]
-    qs = np.quantile(X[:, others], np.linspace(0.02, 0.98, slices), axis=0) if others else np.zeros((1, 0))
-    best = np.full(A.size, np.inf)
+    plane = np.stack([A.ravel(), B.ravel()], axis=1)
+    dev = decoder.Z.device
     with torch.no_grad():
-        for q in qs:
-            pts = np.zeros((A.size, X.shape[1]))
-            pts[:, i], pts[:, j] = A.ravel(), B.ravel()
-            pts[:, others] = q
-            var = decoder.decode_variance(
-                torch.as_tensor(pts, dtype=decoder.Z.dtype, device=decoder.Z.device)
-            )
-            best = np.minimum(best, var.cpu().numpy())
-    return A, B, best.reshape(A.shape)
+        Xt = torch.as_tensor(X, dtype=decoder.Z.dtype, device=dev)
+        pts = Xt[torch.cdist(torch.as_tensor(plane, dtype=Xt.dtype, device=dev), Xt[:, [i, j]]).argmin(dim=1)]
+        pts[:, i] = torch.as_tensor(plane[:, 0], dtype=Xt.dtype, device=dev)
+        pts[:, j] = torch.as_tensor(plane[:, 1], dtype=Xt.dtype, device=dev)
+        var = torch.cat([decoder.decode_variance(pts[k : k + 2048]) for k in range(0, len(pts), 2048)])
+    return A, B, var.cpu().numpy().reshape(A.shape)
 
 
 def plot_manifold(
@@ -63,11 +59,15 @@ def plot_manifold(
         A, B, var, cmap="jet_r", shading="auto", vmin=0.0, vmax=float(decoder.log_variance.exp())
     )
     fig.colorbar(mesh, ax=ax, label="GP variance (eq. 4): red = high confidence, blue = low")
+    from matplotlib import patheffects
+
+    halo = [patheffects.withStroke(linewidth=2.4, foreground="white")]
     colours = plt.get_cmap("viridis")(np.linspace(0, 1, len(names)))
     for k, (name, speed) in enumerate(zip(names, speeds, strict=True)):
         seg = X[bounds[k] : bounds[k + 1]]
+        label = f"{name} ({speed:.2f} m/s)"
         ax.plot(
-            seg[:, dims[0]], seg[:, dims[1]], "-", lw=1.2, color=colours[k], label=f"{name} ({speed:.2f} m/s)"
+            seg[:, dims[0]], seg[:, dims[1]], "-", lw=1.1, color=colours[k], path_effects=halo, label=label
         )
         ax.plot(seg[0, dims[0]], seg[0, dims[1]], "o", ms=3, color=colours[k])
     for label, p in paths:
@@ -75,7 +75,7 @@ def plot_manifold(
     ax.set_xlabel(f"latent dim {dims[0] + 1}")
     ax.set_ylabel(f"latent dim {dims[1] + 1}")
     ax.set_title(title or "Latent manifold: training paths over the GP variance")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.25, 1.0), title="trial (slow to fast)")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.32, 1.0), title="trial (slow to fast)")
     fig.tight_layout()
     with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, format="png")

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import argparse
 import time
-from itertools import pairwise
 from dataclasses import replace
+from itertools import pairwise
 
 import numpy as np
 import torch

@@ -82,17 +82,20 @@ def main() -> None:
         test_trial += [k] * (ds[name].n_frames - cut[name])
     Yte = np.concatenate(test_Y)
     yte = np.array(test_trial)
-    Xte, _ = project(
-        tr_fit.decoder, torch.as_tensor(Yte), torch.as_tensor(tr_fit.X), torch.as_tensor(train.Y)
-    )
     p_scores, p_load, p_mean = pca(train.Y, d)
-    Xte_pca = (Yte - p_mean) @ np.linalg.pinv(p_load)
+    variants = [("PCA", p_scores, (Yte - p_mean) @ np.linalg.pinv(p_load))]
+    for name, c in (("GPLVM", cfg), ("GPLVM-BC", bc_cfg)):
+        tr_fit = fit_gplvm(train.Y, c, segments=train.bounds)
+        Xte, _ = project(
+            tr_fit.decoder, torch.as_tensor(Yte), torch.as_tensor(tr_fit.X), torch.as_tensor(train.Y)
+        )
+        variants.append((name, tr_fit.X, Xte.numpy()))
     ytr = train.labels
-    for name, Xtr, Xt in (("GPLVM", tr_fit.X, Xte.numpy()), ("PCA", p_scores, Xte_pca)):
+    for name, Xtr, Xt in variants:
         acc_g = knn_accuracy(Xtr, groups[ytr], Xt, groups[yte])
         acc_t = knn_accuracy(Xtr, ytr, Xt, yte)
         print(
-            f"{name:<6} 5-NN speed group accuracy {acc_g:.3f} (chance 0.33), trial accuracy {acc_t:.3f} "
+            f"{name:<8} 5-NN speed group accuracy {acc_g:.3f} (chance 0.33), trial accuracy {acc_t:.3f} "
             f"(chance {1 / len(train.names):.2f}), {len(yte)} held-out frames"
         )
 

@@ -56,7 +56,7 @@ def gradient_timing(Y: np.ndarray, d: int, repeat: int = 5) -> None:
     print(
         f"one evaluation (N={Y.shape[0]}, D={Y.shape[1]}): analytic {np.median(t_an):.3f} s, "
         f"autograd {np.median(t_ag):.3f} s, ratio {np.median(t_ag) / np.median(t_an):.2f}x; "
-        f"values {v1:.3f} vs {float(v2):.3f}, max rel grad diff {agree:.1e}"
+        f"values {v1:.3f} vs {float(v2.detach()):.3f}, max rel grad diff {agree:.1e}"
     )
 
 

@@ -183,6 +183,57 @@ def fit(
     )
 
 
+@app.command()
+def train(
+    run: Annotated[Path, typer.Argument(help="Run folder holding a fitted manifold (from `fit`).")],
+    variant: Annotated[str, typer.Option(help="full, no-attention or no-gplvm.")] = "full",
+    epochs: Annotated[int, typer.Option(help="Epochs (the paper: 200).")] = 200,
+    batch_size: Annotated[int, typer.Option(help="Windows per batch.")] = 32,
+    lr: Annotated[float, typer.Option(help="Adam learning rate (x0.95 after each epoch).")] = 1e-4,
+    n_control: Annotated[int, typer.Option(help="Control states n.")] = 10,
+    rollout: Annotated[
+        int, typer.Option(help="Feed back own predictions for the last K steps of a window.")
+    ] = 0,
+    predict: Annotated[
+        str, typer.Option(help="What the head predicts: delta (X_t+1 - X_t) or state.")
+    ] = "delta",
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    seed: Annotated[int, typer.Option(help="Seed (weights, shuffling, dropout).")] = 0,
+    resume: Annotated[
+        bool, typer.Option(help="Continue an interrupted training from its checkpoint.")
+    ] = False,
+    force: Annotated[bool, typer.Option(help="Start again over a finished or unfinished training.")] = False,
+) -> None:
+    """Train the dynamics network DYN on a fitted manifold (paper Section 2.2)."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .dynamics.config import NetworkConfig, TrainConfig
+    from .dynamics.run import TrainOptions, train_run
+    from .errors import MotionManifoldError
+
+    _check_device(device)
+    if predict not in ("delta", "state"):
+        raise MotionManifoldError(f"--predict must be delta or state, got {predict!r}")
+    net = NetworkConfig(variant=variant, n_control=n_control, predict_delta=predict == "delta")
+    cfg = TrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, rollout=rollout, seed=seed, device=device)
+    opts = TrainOptions(run=run, network=net, train=cfg, resume=resume, force=force)
+    with Progress(
+        TextColumn(f"train {variant}"),
+        BarColumn(),
+        TextColumn("epoch {task.completed}/{task.total}"),
+        TextColumn("{task.fields[losses]}"),
+        TimeElapsedColumn(),
+    ) as bar:
+        task = bar.add_task("train", total=epochs, losses="")
+        out = train_run(
+            opts,
+            progress=lambda e: bar.update(
+                task, completed=e.epoch, losses=f"train {e.train_loss:.4f} val {e.val_loss:.4f}"
+            ),
+        )
+    typer.echo(f"wrote {out}")
+
+
 def _check_device(device: str) -> None:
     import torch
 

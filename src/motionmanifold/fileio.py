@@ -4,6 +4,7 @@ interrupted write never leaves a half-written file under the final name."""
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import tempfile
 from collections.abc import Iterator
@@ -47,3 +48,9 @@ def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO[str]]:
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
+
+
+def atomic_write_json(path: str | Path, payload: object) -> None:
+    with atomic_open(path) as fh:
+        json.dump(payload, fh, indent=2, default=str)
+        fh.write("\n")

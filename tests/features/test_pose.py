@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -137,3 +138,16 @@ def test_standardization(dataset60: MocapDataset) -> None:
     assert np.abs(back.joint_positions() - m.joint_positions()).max() < MM
     lo, hi = frames.bounds[3], frames.bounds[4]
     assert list(frames.labels[lo:hi]) == [3] * (hi - lo)
+
+
+def test_features_back_to_bvh(dataset60: MocapDataset, tmp_path: Path) -> None:
+    """Features -> Motion -> BVH on the source skeleton -> re-read: the same FK within 1 mm."""
+    from motionmanifold.mocap.bvh import read_bvh, write_bvh
+
+    m = dataset60["07_05"]
+    feats, start = encode(m)
+    back = decode(feats, FeatureLayout.for_skeleton(m.skeleton), m.skeleton, m.fps, start)
+    write_bvh(back, tmp_path / "07_05.bvh")
+    again = read_bvh(tmp_path / "07_05.bvh")
+    assert again.skeleton.names == m.skeleton.names and again.fps == pytest.approx(60.0)
+    assert np.abs(again.joint_positions() - m.joint_positions()).max() < MM

@@ -711,18 +711,15 @@ def test_bvh_missing_file(tmp_path: Path) -> None:
     _check(_raises(read_bvh, p), p, None)
 
 
-def test_bvh_subnormal_frame_time(tmp_path: Path, bvh_lines: list[str]) -> None:
+@pytest.mark.parametrize(
+    ("marker", "replacement"),
+    [("Frame Time:", "Frame Time: 1e-320"), ("Frames:", "Frames: \u00b2")],
+    ids=["subnormal_frame_time", "frames_non_decimal_digit"],
+)
+def test_bvh_header_bugs(tmp_path: Path, bvh_lines: list[str], marker: str, replacement: str) -> None:
     lines = list(bvh_lines)
-    i = _bvh_index(lines, "Frame Time:")
-    lines[i] = "Frame Time: 1e-320"
-    p = _write(tmp_path / "07_01.bvh", lines)
-    _check(_raises(read_bvh, p), p, i + 1)
-
-
-def test_bvh_frames_non_decimal_digit(tmp_path: Path, bvh_lines: list[str]) -> None:
-    lines = list(bvh_lines)
-    i = _bvh_index(lines, "Frames:")
-    lines[i] = "Frames: \u00b2"
+    i = _bvh_index(lines, marker)
+    lines[i] = replacement
     p = _write(tmp_path / "07_01.bvh", lines)
     _check(_raises(read_bvh, p), p, i + 1)
 

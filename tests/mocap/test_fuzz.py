@@ -166,6 +166,16 @@ def _check_error(e: MotionManifoldError, text: str, path: str) -> None:
     assert e.reason and len(str(e).splitlines()) == 1  # the CLI prints it as one line
 
 
+def _amc_property(text: str, seeds: Seeds) -> None:
+    """Parse AMC text against the real skeleton: a sane motion, or an error naming a real line."""
+    try:
+        m = parse_amc(text, seeds.asf, path=AMC_PATH)
+    except MotionManifoldError as e:
+        _check_error(e, text, AMC_PATH)
+        return
+    _check_motion(m, seeds.n_joints)
+
+
 def _check_motion(m: Motion, n_joints: int | None = None) -> None:
     _event("parsed")
     n = m.n_frames
@@ -283,12 +293,7 @@ def test_fuzz_amc_header(data: st.DataObject, seeds: Seeds) -> None:
         st.lists(st.sampled_from([":FULLY-SPECIFIED", ":DEGREES", ":RADIANS", "# c", ""]), max_size=4)
     )
     text = data.draw(mutated("\n".join([*head, *lines[3:]]), max_mutations=1, hot=_amc_hot), label="amc")
-    try:
-        m = parse_amc(text, seeds.asf, path=AMC_PATH)
-    except MotionManifoldError as e:
-        _check_error(e, text, AMC_PATH)
-        return
-    _check_motion(m, seeds.n_joints)
+    _amc_property(text, seeds)
 
 
 @FUZZ
@@ -380,12 +385,7 @@ def test_fuzz_amc_frame_number(data: st.DataObject, seeds: Seeds) -> None:
     i = data.draw(st.sampled_from(starts), label="frame")
     lines[i] = " ".join(data.draw(st.lists(_TOKEN, min_size=1, max_size=2), label="tokens"))
     text = "\n".join(lines)
-    try:
-        m = parse_amc(text, seeds.asf, path=AMC_PATH)
-    except MotionManifoldError as e:
-        _check_error(e, text, AMC_PATH)
-        return
-    _check_motion(m, seeds.n_joints)
+    _amc_property(text, seeds)
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import MotionManifoldError
 from ..features.frames import PoseFrames
-from ..fileio import atomic_open, atomic_write_bytes
+from ..fileio import atomic_write_bytes, atomic_write_json
 from ..mocap.dataset import load_dataset
 from ..provenance import provenance
 from ..viz.manifold_plot import plot_manifold
@@ -60,7 +59,7 @@ def fit_run(opts: FitOptions, progress: Callable[[IterationLog], None] | None = 
         "data_hashes": dataset.hashes,
         "provenance": provenance(),
     }
-    _write_json(out / "config.json", record)
+    atomic_write_json(out / "config.json", record)
     model = fit_gplvm(frames.Y, opts.gplvm, progress, segments=frames.bounds)
     manifold = Manifold(model=model, frames=frames)
     save_manifold(manifold, out / MANIFOLD_FILE)
@@ -86,14 +85,8 @@ def fit_run(opts: FitOptions, progress: Callable[[IterationLog], None] | None = 
             "pose_hash": manifold.data_hash(),
         },
     )
-    _write_json(out / "config.json", record)
+    atomic_write_json(out / "config.json", record)
     return manifold
-
-
-def _write_json(path: Path, payload: dict[str, object]) -> None:
-    with atomic_open(path) as fh:
-        json.dump(payload, fh, indent=2, default=str)
-        fh.write("\n")
 
 
 def _write_log(path: Path, history: tuple[IterationLog, ...]) -> None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -102,8 +102,3 @@ class Skeleton:
     def bone_lengths(self) -> NDArray[np.float64]:
         """Rest length from each joint's parent to the joint (0 for the root)."""
         return np.asarray(np.linalg.norm(self.offsets, axis=1), dtype=np.float64)
-
-    def subset_check(self, names: Sequence[str]) -> None:
-        missing = [n for n in names if n not in self.names]
-        if missing:
-            raise SkeletonMismatchError(f"skeleton {self.name!r} has no joint(s) {', '.join(missing)}")

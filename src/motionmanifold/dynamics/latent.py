@@ -1,0 +1,69 @@
+"""The latent space DYN steps in, and its decoder: the GPLVM's F_GP, or for the no-gplvm ablation
+PCA of the same dimension with its linear decoder (so the comparison isolates the GPLVM)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch import nn
+
+from ..features.frames import PoseFrames
+from ..manifold.gplvm import pca
+from ..manifold.io import Manifold
+from ..manifold.settings import DTYPE
+
+
+class PoseDecoder(Protocol):
+    """What DYN needs of a decoder: latent points (..., d) -> standardized poses (..., D)."""
+
+    def decode_mean(self, x: torch.Tensor) -> torch.Tensor: ...
+
+    def decode_variance(self, x: torch.Tensor, include_noise: bool = False) -> torch.Tensor: ...
+
+
+class LinearDecoder(nn.Module):
+    """y = mean + x W: PCA's decoder, with a constant variance (PCA has no confidence)."""
+
+    W: torch.Tensor
+    mean: torch.Tensor
+
+    def __init__(self, loadings: NDArray[np.float64], mean: NDArray[np.float64]) -> None:
+        super().__init__()
+        self.register_buffer("W", torch.as_tensor(loadings, dtype=DTYPE))
+        self.register_buffer("mean", torch.as_tensor(mean, dtype=DTYPE))
+
+    def decode_mean(self, x: torch.Tensor) -> torch.Tensor:
+        return self.mean + x.to(self.W.dtype) @ self.W
+
+    def decode_variance(self, x: torch.Tensor, include_noise: bool = False) -> torch.Tensor:
+        return torch.zeros(x.shape[:-1], dtype=self.W.dtype, device=x.device)
+
+
+@dataclass(frozen=True, eq=False)
+class LatentSpace:
+    """Per-frame latents X (N, d) of the training trials, the poses Y they stand for, and a
+    differentiable decoder X -> Y (``decode_mean``)."""
+
+    kind: str  # "gplvm" or "pca"
+    X: NDArray[np.float64]
+    frames: PoseFrames
+    decoder: PoseDecoder
+
+    @property
+    def dim(self) -> int:
+        return int(self.X.shape[1])
+
+    @property
+    def pose_dim(self) -> int:
+        return int(self.frames.Y.shape[1])
+
+    @classmethod
+    def from_manifold(cls, manifold: Manifold, kind: str = "gplvm") -> LatentSpace:
+        if kind == "gplvm":
+            return cls("gplvm", manifold.X, manifold.frames, manifold.decoder)
+        scores, loadings, mean = pca(manifold.frames.Y, manifold.X.shape[1])
+        return cls("pca", scores, manifold.frames, LinearDecoder(loadings, mean))

@@ -1,0 +1,92 @@
+"""``motionmanifold train RUN``: trains DYN on the manifold fitted in RUN and writes
+RUN/dynamics-<variant>/: ``checkpoint.pt`` (every epoch), ``model.pt`` (when done),
+``losses.csv``, ``losses.png`` and ``config.json`` (options, versions, data hashes)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import shutil
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from ..errors import MotionManifoldError
+from ..fileio import atomic_write_bytes, atomic_write_json
+from ..manifold.io import load_manifold
+from ..manifold.run import MANIFOLD_FILE
+from ..provenance import provenance
+from ..viz.loss_plot import plot_losses
+from .config import NetworkConfig, TrainConfig
+from .latent import LatentSpace
+from .train import CHECKPOINT, MODEL, EpochLog, train
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    run: Path
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    resume: bool = False
+    force: bool = False
+
+
+def dynamics_dir(run: Path, variant: str) -> Path:
+    return run / f"dynamics-{variant}"
+
+
+def train_run(
+    opts: TrainOptions,
+    progress: Callable[[EpochLog], None] | None = None,
+    batch_progress: Callable[[int, int, float], None] | None = None,
+) -> Path:
+    manifold_file = opts.run / MANIFOLD_FILE
+    if not manifold_file.is_file():
+        raise MotionManifoldError(
+            f"{opts.run}: no {MANIFOLD_FILE}; run `motionmanifold fit -o {opts.run}` first"
+        )
+    out = dynamics_dir(opts.run, opts.network.variant)
+    if opts.force and out.exists():
+        shutil.rmtree(out)
+    elif (out / MODEL).exists():
+        raise MotionManifoldError(f"{out} holds a finished training; pass --force to train it again")
+    elif (out / CHECKPOINT).exists() and not opts.resume:
+        raise MotionManifoldError(
+            f"{out} holds an unfinished training; pass --resume to continue it or --force"
+        )
+    manifold = load_manifold(manifold_file, device=opts.train.device)
+    latent = LatentSpace.from_manifold(manifold, "pca" if opts.network.variant == "no-gplvm" else "gplvm")
+    out.mkdir(parents=True, exist_ok=True)
+    record: dict[str, object] = {
+        "stage": "dynamics",
+        "status": "running",
+        "network": asdict(opts.network),
+        "train": opts.train.as_dict(),
+        "latent": latent.kind,
+        "manifold": {"file": str(manifold_file), "pose_hash": manifold.data_hash()},
+        "data_hashes": manifold.frames.hashes,
+        "provenance": provenance(),
+    }
+    atomic_write_json(out / "config.json", record)
+    _, log = train(latent, opts.network, opts.train, out, opts.resume, progress, batch_progress)
+    _write_csv(out / "losses.csv", log)
+    plot_losses(log, out / "losses.png", title=f"DYN ({opts.network.variant}) on {opts.run.name}")
+    record.update(
+        status="done",
+        result={
+            "epochs": len(log),
+            "final": asdict(log[-1]),
+            "seconds": sum(e.seconds for e in log),
+        },
+    )
+    atomic_write_json(out / "config.json", record)
+    return out
+
+
+def _write_csv(path: Path, log: list[EpochLog]) -> None:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(asdict(log[0])))
+    w.writeheader()
+    for e in log:
+        w.writerow(asdict(e))
+    atomic_write_bytes(path, buf.getvalue().encode())

@@ -54,10 +54,12 @@ class DYN(nn.Module):
 
     def control_context(self, ctrl_x: torch.Tensor, ctrl_y: torch.Tensor) -> torch.Tensor:
         """Psi: (..., n, d) and (..., n, D) -> keys = values (..., n, hidden)."""
-        lead = ctrl_x.shape[:-2]
-        e = self.theta(ctrl_x, ctrl_y)
+        return self.control_keys(self.theta(ctrl_x, ctrl_y))
+
+    def control_keys(self, e: torch.Tensor) -> torch.Tensor:
+        """Psi over embedded control states (..., n, E) -> (..., n, hidden)."""
         out: torch.Tensor = self.psi(e.reshape(-1, *e.shape[-2:]))[0]
-        return out.reshape(*lead, *out.shape[-2:])
+        return out.reshape(*e.shape[:-2], *out.shape[-2:])
 
     def initial_state(self, keys: torch.Tensor) -> torch.Tensor:
         """h_0 of Phi's two layers from the control context (B, n, H) -> (2, B, H)."""
@@ -83,8 +85,13 @@ class DYN(nn.Module):
     ) -> torch.Tensor:
         """Teacher-forced window: x (B, T, d), y = F(x) (B, T, D), control states (B, T, n, d) and
         their poses (B, T, n, D) -> predictions of X_{t+1} (B, T, d)."""
-        keys = self.control_context(ctrl_x, ctrl_y)
-        q, _ = self.phi(self.theta(x, y), self.initial_state(keys[:, 0]))
+        return self.forward_embedded(x, self.theta(x, y), self.theta(ctrl_x, ctrl_y))
+
+    def forward_embedded(self, x: torch.Tensor, e_x: torch.Tensor, e_c: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward` with Theta already applied: e_x (B, T, E), e_c (B, T, n, E). Training
+        embeds each frame of a batch once, as the control histories of a window overlap."""
+        keys = self.control_keys(e_c)
+        q, _ = self.phi(e_x, self.initial_state(keys[:, 0]))
         return self.head(q, keys, x)
 
     def step(

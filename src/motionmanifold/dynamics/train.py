@@ -52,7 +52,11 @@ def window_loss(
     """(loss, latent term, pose term) of a batch of windows (B, T) / (B, T, n)."""
     targets = inputs + 1
     if rollout == 0:
-        pred = model(tables.X[inputs], tables.FX[inputs], tables.X[controls], tables.FX[controls])
+        # each frame's Theta once: the n-state histories of a window's steps overlap n-fold
+        frames, where = torch.unique(controls, return_inverse=True)
+        e_c = model.theta(tables.X[frames], tables.FX[frames])[where]
+        # a step's history ends with its own input (see data.history_index)
+        pred = model.forward_embedded(tables.X[inputs], e_c[:, :, -1], e_c)
     else:
         pred = _rollout(model, decoder, tables, inputs, controls, rollout)
     pose = decoder.decode_mean(pred.double()).float()

@@ -12,6 +12,8 @@ pass is a differentiable torch function of x*, so losses can back-propagate thro
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch
 from numpy.typing import NDArray
@@ -52,6 +54,8 @@ class GPDecoder(nn.Module):
         self.register_buffer("log_noise", params.log_noise.detach().to(DTYPE))
         self.register_buffer("columns", columns.detach().to(torch.long))
         self.register_buffer("out_mean", out_mean.detach().to(DTYPE))
+        self._W_full: torch.Tensor | None = None
+        self._bias: torch.Tensor | None = None
 
     @classmethod
     def from_training(
@@ -96,6 +100,10 @@ class GPDecoder(nn.Module):
         mean = torch.zeros(d_out, dtype=DTYPE) if out_mean is None else torch.as_tensor(out_mean, dtype=DTYPE)
         return cls(Zt, W, B, p, cols, mean.to(X.device))
 
+    def _apply(self, fn: Callable[..., torch.Tensor], recurse: bool = True) -> GPDecoder:
+        self._W_full = self._bias = None  # device or dtype changes: rebuild the cached matrices
+        return super()._apply(fn, recurse)  # type: ignore[no-untyped-call, no-any-return]
+
     @property
     def params(self) -> RBFParams:
         return RBFParams(self.log_variance, self.log_lengthscales, self.log_noise)
@@ -110,11 +118,17 @@ class GPDecoder(nn.Module):
 
     def decode_mean(self, x: torch.Tensor) -> torch.Tensor:
         """Pose mean K_x K^-1 Y (eq. 3), standardized, all D columns (constant ones at their value)."""
+        if self._W_full is None:
+            # W spread over all D columns (zeros where a column is constant) and the constants as a
+            # bias: one matmul and no scatter in the hot path of training
+            W_full = torch.zeros(self.Z.shape[0], self.out_dim, dtype=self.W.dtype, device=self.W.device)
+            W_full[:, self.columns] = self.W
+            bias = self.out_mean.clone()
+            bias[self.columns] = 0.0
+            self._W_full, self._bias = W_full, bias
+        assert self._bias is not None
         k = rbf(x.to(self.Z.dtype), self.Z, self.params)
-        fitted = k @ self.W
-        out = self.out_mean.expand(*fitted.shape[:-1], self.out_dim).clone()
-        out[..., self.columns] = fitted
-        return out
+        return torch.addmm(self._bias, k.reshape(-1, k.shape[-1]), self._W_full).reshape(*k.shape[:-1], -1)
 
     def decode_variance(self, x: torch.Tensor, include_noise: bool = False) -> torch.Tensor:
         """Predictive variance k(x, x) - K_x^T K^-1 K_x (eq. 4), one value per latent point; low

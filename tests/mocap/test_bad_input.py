@@ -433,37 +433,24 @@ def test_asf_direction_with_two_numbers(tmp_path: Path, asf_lines: list[str]) ->
     assert "needs 3 numbers, found 2" in e.reason
 
 
-def test_asf_unknown_dof(tmp_path: Path, asf_lines: list[str]) -> None:
+@pytest.mark.parametrize(
+    ("field", "token", "value", "expected"),
+    [
+        ("dof", 2, "rw", "'rw'"),
+        *[("dof", 1, t, "translational") for t in ("tx", "ty", "tz", "l")],
+        ("dof", 3, "rx", "twice"),
+        *[("axis", 4, order, repr(order)) for order in ("XXZ", "XY", "XYZW", "ABC")],
+    ],
+)
+def test_asf_bad_lfemur_field(
+    tmp_path: Path, asf_lines: list[str], field: str, token: int, value: str, expected: str
+) -> None:
+    """A bad dof (unknown, translational, repeated) or axis order of lfemur, at its line."""
     lines = list(asf_lines)
-    i = _field(lines, "lfemur", "dof")
-    lines[i] = _replace_token(lines[i], 2, "rw")
+    i = _field(lines, "lfemur", field)
+    lines[i] = _replace_token(lines[i], token, value)
     e = _asf_error(tmp_path, lines, i + 1)
-    assert "'rw'" in e.reason
-
-
-@pytest.mark.parametrize("dof", ["tx", "ty", "tz", "l"])
-def test_asf_translational_dof(tmp_path: Path, asf_lines: list[str], dof: str) -> None:
-    lines = list(asf_lines)
-    i = _field(lines, "lfemur", "dof")
-    lines[i] = _replace_token(lines[i], 1, dof)
-    e = _asf_error(tmp_path, lines, i + 1)
-    assert "translational" in e.reason
-
-
-def test_asf_dof_listed_twice(tmp_path: Path, asf_lines: list[str]) -> None:
-    lines = list(asf_lines)
-    i = _field(lines, "lfemur", "dof")
-    lines[i] = _replace_token(lines[i], 3, "rx")
-    _asf_error(tmp_path, lines, i + 1)
-
-
-@pytest.mark.parametrize("order", ["XXZ", "XY", "XYZW", "ABC"])
-def test_asf_bad_bone_axis_order(tmp_path: Path, asf_lines: list[str], order: str) -> None:
-    lines = list(asf_lines)
-    i = _field(lines, "lfemur", "axis")
-    lines[i] = _replace_token(lines[i], 4, order)
-    e = _asf_error(tmp_path, lines, i + 1)
-    assert repr(order) in e.reason
+    assert expected in e.reason
 
 
 def test_asf_bad_root_axis_order(tmp_path: Path, asf_lines: list[str]) -> None:

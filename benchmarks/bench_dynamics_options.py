@@ -1,0 +1,60 @@
+"""Which DYN options learn best: head (delta vs state), learning rate, rollout training.
+
+    python benchmarks/bench_dynamics_options.py RUN [--epochs 12]
+
+Trains the full variant with each option set for ``--epochs`` epochs (same seed) on the manifold in
+RUN and prints the best validation latent and pose terms, next to the "stay put" predictor
+X_{t+1} = X_t, whose latent term any useful dynamics must beat.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from dataclasses import replace
+from itertools import pairwise
+from pathlib import Path
+
+import numpy as np
+
+from motionmanifold.dynamics.config import NetworkConfig, TrainConfig
+from motionmanifold.dynamics.latent import LatentSpace
+from motionmanifold.dynamics.train import train
+from motionmanifold.manifold.io import load_manifold
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("run", type=Path)
+    ap.add_argument("--epochs", type=int, default=12)
+    args = ap.parse_args()
+    latent = LatentSpace.from_manifold(load_manifold(args.run / "manifold.npz"))
+    b = latent.frames.bounds
+    steps = np.concatenate([np.diff(latent.X[lo:hi], axis=0) for lo, hi in pairwise(b)])
+    print(f"stay-put latent term: {(steps**2).sum(1).mean():.4f} (all frames)")
+    base_net, base_cfg = NetworkConfig(), TrainConfig(epochs=args.epochs)
+    options = [
+        ("paper: delta head, lr 1e-4", base_net, base_cfg),
+        ("state head, lr 1e-4", replace(base_net, predict_delta=False), base_cfg),
+        ("delta head, lr 1e-3", base_net, replace(base_cfg, lr=1e-3)),
+        ("delta head, lr 1e-4, rollout 10", base_net, replace(base_cfg, rollout=10)),
+    ]
+    print(
+        f"{'options':<34} {'best val latent':>15} {'(epoch)':>7} {'val pose':>9} "
+        f"{'train latent':>12} {'s/epoch':>8}"
+    )
+    for name, net, cfg in options:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            _, log = train(latent, net, cfg, Path(tmp))
+            sec = (time.perf_counter() - t0) / len(log)
+        best = min(log, key=lambda e: e.val_latent)
+        print(
+            f"{name:<34} {best.val_latent:>15.4f} {best.epoch:>7d} {best.val_pose:>9.3f} "
+            f"{log[-1].train_latent:>12.4f} {sec:>8.2f}"
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,10 +1,13 @@
 """Which DYN options learn best: head (delta vs state), learning rate, rollout training.
 
-    python benchmarks/bench_dynamics_options.py RUN [--epochs 12]
+    python benchmarks/bench_dynamics_options.py RUN [--epochs 12] [--frames 600]
 
 Trains the full variant with each option set for ``--epochs`` epochs (same seed) on the manifold in
 RUN and prints the best validation latent and pose terms, next to the "stay put" predictor
-X_{t+1} = X_t, whose latent term any useful dynamics must beat.
+X_{t+1} = X_t, whose latent term any useful dynamics must beat. Then it synthesizes ``--frames``
+frames under default control from the start of every trial's held-out part and reports how long
+the 12 characters keep walking (median frames before freezing or leaving the manifold), the latent
+speed at the end relative to the data's, and the mean GP variance along the paths.
 """
 
 from __future__ import annotations
@@ -17,9 +20,11 @@ from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from motionmanifold.dynamics.config import NetworkConfig, TrainConfig
 from motionmanifold.dynamics.latent import LatentSpace
+from motionmanifold.dynamics.rollout import autoregress, stability
 from motionmanifold.dynamics.train import train
 from motionmanifold.manifold.io import load_manifold
 
@@ -28,11 +33,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("run", type=Path)
     ap.add_argument("--epochs", type=int, default=12)
+    ap.add_argument("--frames", type=int, default=600)
     args = ap.parse_args()
     latent = LatentSpace.from_manifold(load_manifold(args.run / "manifold.npz"))
     b = latent.frames.bounds
     steps = np.concatenate([np.diff(latent.X[lo:hi], axis=0) for lo, hi in pairwise(b)])
     print(f"stay-put latent term: {(steps**2).sum(1).mean():.4f} (all frames)")
+    data_step = float(np.median(np.linalg.norm(steps, axis=1)))
+    max_var = 0.5 * float(
+        latent.decoder.decode_variance(torch.full((1, latent.dim), 1e3, dtype=torch.float64))[0]
+    )
+    cuts = [hi - round(0.2 * (hi - lo)) for lo, hi in pairwise(b)]
     base_net, base_cfg = NetworkConfig(), TrainConfig(epochs=args.epochs)
     options = [
         ("paper: delta head, lr 1e-4", base_net, base_cfg),
@@ -42,17 +53,22 @@ def main() -> None:
     ]
     print(
         f"{'options':<34} {'best val latent':>15} {'(epoch)':>7} {'val pose':>9} "
-        f"{'train latent':>12} {'s/epoch':>8}"
+        f"{'train latent':>12} {'s/epoch':>8} {'walks (frames)':>14} {'end speed':>9} {'variance':>8}"
     )
     for name, net, cfg in options:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
-            _, log = train(latent, net, cfg, Path(tmp))
+            model, log = train(latent, net, cfg, Path(tmp))
             sec = (time.perf_counter() - t0) / len(log)
         best = min(log, key=lambda e: e.val_latent)
+        hist = torch.stack([torch.as_tensor(latent.X[c - net.n_control : c]) for c in cuts])
+        st = stability(
+            autoregress(model, latent.decoder, hist, args.frames), latent.decoder, data_step, max_var
+        )
         print(
             f"{name:<34} {best.val_latent:>15.4f} {best.epoch:>7d} {best.val_pose:>9.3f} "
-            f"{log[-1].train_latent:>12.4f} {sec:>8.2f}"
+            f"{log[-1].train_latent:>12.4f} {sec:>8.2f} {int(np.median(st.stable_frames)):>14d} "
+            f"{float(np.median(st.step_ratio)):>9.2f} {float(st.variance.mean()):>8.3f}"
         )
 
 

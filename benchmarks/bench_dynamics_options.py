@@ -34,17 +34,20 @@ def main() -> None:
     ap.add_argument("run", type=Path)
     ap.add_argument("--epochs", type=int, default=12)
     ap.add_argument("--frames", type=int, default=600)
+    ap.add_argument("--latent", choices=["gplvm", "pca"], default="gplvm", help="pca: the no-gplvm latents")
     args = ap.parse_args()
-    latent = LatentSpace.from_manifold(load_manifold(args.run / "manifold.npz"))
+    latent = LatentSpace.from_manifold(load_manifold(args.run / "manifold.npz"), args.latent)
     b = latent.frames.bounds
     steps = np.concatenate([np.diff(latent.X[lo:hi], axis=0) for lo, hi in pairwise(b)])
     print(f"stay-put latent term: {(steps**2).sum(1).mean():.4f} (all frames)")
     data_step = float(np.median(np.linalg.norm(steps, axis=1)))
+    # half the prior variance of the GP; a linear decoder has none, so nothing is off-manifold
     max_var = 0.5 * float(
         latent.decoder.decode_variance(torch.full((1, latent.dim), 1e3, dtype=torch.float64))[0]
     )
     cuts = [hi - round(0.2 * (hi - lo)) for lo, hi in pairwise(b)]
-    base_net, base_cfg = NetworkConfig(), TrainConfig(epochs=args.epochs)
+    base_net = NetworkConfig(variant="no-gplvm" if args.latent == "pca" else "full")
+    base_cfg = TrainConfig(epochs=args.epochs)
     options = [
         ("paper: delta head, lr 1e-4", base_net, base_cfg),
         ("state head, lr 1e-4", replace(base_net, predict_delta=False), base_cfg),

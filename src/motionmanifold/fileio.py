@@ -4,10 +4,12 @@ interrupted write never leaves a half-written file under the final name."""
 from __future__ import annotations
 
 import contextlib
+import csv
+import io
 import json
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import IO
 
@@ -54,3 +56,11 @@ def atomic_write_json(path: str | Path, payload: object) -> None:
     with atomic_open(path) as fh:
         json.dump(payload, fh, indent=2, default=str)
         fh.write("\n")
+
+
+def atomic_write_csv(path: str | Path, header: Sequence[str], rows: Iterable[Sequence[object]]) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(header)
+    w.writerows(rows)
+    atomic_write_bytes(path, buf.getvalue().encode())

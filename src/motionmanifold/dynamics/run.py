@@ -4,15 +4,13 @@ RUN/dynamics-<variant>/: ``checkpoint.pt`` (every epoch), ``model.pt`` (when don
 
 from __future__ import annotations
 
-import csv
-import io
 import shutil
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from ..errors import MotionManifoldError
-from ..fileio import atomic_write_bytes, atomic_write_json
+from ..fileio import atomic_write_csv, atomic_write_json
 from ..manifold.io import load_manifold
 from ..manifold.run import MANIFOLD_FILE
 from ..provenance import provenance
@@ -84,9 +82,4 @@ def train_run(
 
 
 def _write_csv(path: Path, log: list[EpochLog]) -> None:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(asdict(log[0])))
-    w.writeheader()
-    for e in log:
-        w.writerow(asdict(e))
-    atomic_write_bytes(path, buf.getvalue().encode())
+    atomic_write_csv(path, list(asdict(log[0])), (list(asdict(e).values()) for e in log))

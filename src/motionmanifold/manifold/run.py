@@ -8,15 +8,13 @@
 
 from __future__ import annotations
 
-import csv
-import io
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import MotionManifoldError
 from ..features.frames import PoseFrames
-from ..fileio import atomic_write_bytes, atomic_write_json
+from ..fileio import atomic_write_csv, atomic_write_json
 from ..mocap.dataset import load_dataset
 from ..provenance import provenance
 from ..viz.manifold_plot import plot_manifold
@@ -90,12 +88,8 @@ def fit_run(opts: FitOptions, progress: Callable[[IterationLog], None] | None = 
 
 
 def _write_log(path: Path, history: tuple[IterationLog, ...]) -> None:
-    buf = io.StringIO()
-    w = csv.writer(buf)
-    w.writerow(["iteration", "stage", "objective", "seconds"])
-    for h in history:
-        w.writerow([h.iteration, h.stage, f"{h.objective:.6f}", f"{h.seconds:.3f}"])
-    atomic_write_bytes(path, buf.getvalue().encode())
+    rows = ([h.iteration, h.stage, f"{h.objective:.6f}", f"{h.seconds:.3f}"] for h in history)
+    atomic_write_csv(path, ["iteration", "stage", "objective", "seconds"], rows)
 
 
 __all__ = ["MANIFOLD_FILE", "FitOptions", "fit_run"]

@@ -94,11 +94,7 @@ def parse_amc(
         raise MocapFormatError(path, 1, "AMC file is not ':FULLY-SPECIFIED'")
 
     values = _values_matrix(frame_rows, spans, width, path)
-    if not degrees:
-        scale = 1.0
-    else:
-        scale = np.pi / 180.0
-    return _build_motion(values, spans, asf, scale, fps, name, path)
+    return _build_motion(values, spans, asf, np.pi / 180.0 if degrees else 1.0, fps, name)
 
 
 def _check_frame(
@@ -175,7 +171,6 @@ def _build_motion(
     angle_scale: float,
     fps: float,
     name: str,
-    path: str | None,
 ) -> Motion:
     skeleton = asf.to_skeleton()
     n = values.shape[0]
@@ -196,9 +191,4 @@ def _build_motion(
         local = euler_to_matrix(values[:, start:stop] * angle_scale, "".join(d[1].upper() for d in dofs))
         rotations[:, j] = c @ local @ c.T
     root_positions = (trans + asf.root_position) * asf.metres_per_unit
-    try:
-        return Motion(
-            skeleton=skeleton, rotations=rotations, root_positions=root_positions, fps=fps, name=name
-        )
-    except ValueError as e:  # pragma: no cover - shapes are built above
-        raise MocapFormatError(path, None, str(e)) from None
+    return Motion(skeleton=skeleton, rotations=rotations, root_positions=root_positions, fps=fps, name=name)

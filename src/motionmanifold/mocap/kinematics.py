@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .rotations import heading_angle, wrap_angle, yaw_matrix
+from .rotations import wrap_angle, yaw_matrix
 
 Array = NDArray[np.float64]
 
@@ -28,11 +28,6 @@ def forward_kinematics(
         world_pos[:, j] = world_pos[:, p] + world_rot[:, p] @ offsets[j]
         world_rot[:, j] = world_rot[:, p] @ rotations[:, j]
     return world_pos, world_rot
-
-
-def root_headings(root_rotations: Array, forward: Array) -> Array:
-    """Heading yaw per frame (N,): the root's rest-forward direction projected on the ground."""
-    return heading_angle(root_rotations, forward)
 
 
 def heading_velocities(root_positions: Array, headings: Array, fps: float) -> tuple[Array, Array, Array]:

@@ -8,8 +8,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import SkeletonMismatchError
-from .kinematics import forward_kinematics, heading_velocities, root_headings
-from .rotations import matrix_to_quaternion, quaternion_to_matrix, slerp
+from .kinematics import forward_kinematics, heading_velocities
+from .rotations import heading_angle, matrix_to_quaternion, quaternion_to_matrix, slerp
 from .skeleton import Skeleton
 
 Array = NDArray[np.float64]
@@ -62,7 +62,8 @@ class Motion:
         return pos
 
     def headings(self) -> Array:
-        return root_headings(self.rotations[:, 0], np.asarray(self.skeleton.forward))
+        """Heading yaw per frame (N,): the root's rest-forward axis projected on the ground."""
+        return heading_angle(self.rotations[:, 0], np.asarray(self.skeleton.forward))
 
     def mean_forward_speed(self) -> float:
         """Mean root speed along the character's heading (m/s), frame 1 onwards."""

@@ -16,6 +16,7 @@ $(BIN)/.installed: pyproject.toml
 
 demo: $(BIN)/.installed
 	$(BIN)/motionmanifold summary
+	$(BIN)/motionmanifold reproduce -o report --profile quick --force
 
 test: $(BIN)/.installed lint typecheck
 	$(BIN)/python -m pytest -q

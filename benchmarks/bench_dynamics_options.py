@@ -1,4 +1,4 @@
-"""Which DYN options learn best: head (delta vs state), learning rate, rollout training.
+"""Which DYN options learn best: head (delta vs state), learning rate, rollout training, input noise.
 
     python benchmarks/bench_dynamics_options.py RUN [--epochs 12] [--frames 600]
 
@@ -35,6 +35,7 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=12)
     ap.add_argument("--frames", type=int, default=600)
     ap.add_argument("--latent", choices=["gplvm", "pca"], default="gplvm", help="pca: the no-gplvm latents")
+    ap.add_argument("--only", default="", help="comma-separated option rows to run, e.g. 0,4")
     args = ap.parse_args()
     latent = LatentSpace.from_manifold(load_manifold(args.run / "manifold.npz"), args.latent)
     b = latent.frames.bounds
@@ -47,13 +48,24 @@ def main() -> None:
     )
     cuts = [hi - round(0.2 * (hi - lo)) for lo, hi in pairwise(b)]
     base_net = NetworkConfig(variant="no-gplvm" if args.latent == "pca" else "full")
-    base_cfg = TrainConfig(epochs=args.epochs)
+    base_cfg = TrainConfig(epochs=args.epochs)  # the project's defaults (input noise 1)
+    paper = replace(base_cfg, input_noise=0.0)  # the paper's training
     options = [
-        ("paper: delta head, lr 1e-4", base_net, base_cfg),
-        ("state head, lr 1e-4", replace(base_net, predict_delta=False), base_cfg),
-        ("delta head, lr 1e-3", base_net, replace(base_cfg, lr=1e-3)),
-        ("delta head, lr 1e-4, rollout 10", base_net, replace(base_cfg, rollout=10)),
+        ("paper: delta head, lr 1e-4", base_net, paper),
+        ("state head, lr 1e-4", replace(base_net, predict_delta=False), paper),
+        ("delta head, lr 1e-3", base_net, replace(paper, lr=1e-3)),
+        ("delta head, lr 1e-4, rollout 10", base_net, replace(paper, rollout=10)),
+        ("delta head, lr 1e-4, noise 0.5", base_net, replace(paper, input_noise=0.5)),
+        ("default: delta head, noise 1", base_net, base_cfg),
+        ("delta head, lr 1e-4, noise 2", base_net, replace(paper, input_noise=2.0)),
+        ("delta head, noise 1, rollout 10", base_net, replace(base_cfg, rollout=10)),
+        ("default, widths 64", replace(base_net, hidden=64, embed=64, mlp_hidden=64), base_cfg),
+        ("default, n = 5", replace(base_net, n_control=5), base_cfg),
+        ("default, n = 20", replace(base_net, n_control=20), base_cfg),
+        ("default, state head", replace(base_net, predict_delta=False), base_cfg),
     ]
+    if args.only:
+        options = [options[int(i)] for i in args.only.split(",")]
     print(
         f"{'options':<34} {'best val latent':>15} {'(epoch)':>7} {'val pose':>9} "
         f"{'train latent':>12} {'s/epoch':>8} {'walks (frames)':>14} {'end speed':>9} {'variance':>8}"

@@ -13,6 +13,9 @@ from typing import Any
 
 import pytest
 
+from motionmanifold.features.frames import PoseFrames
+from motionmanifold.manifold.gplvm import GPLVMConfig, fit_gplvm
+from motionmanifold.manifold.io import Manifold
 from motionmanifold.mocap.asf import AsfSkeleton, read_asf
 from motionmanifold.mocap.dataset import MocapDataset, load_dataset
 
@@ -99,3 +102,12 @@ def http_server(tmp_path: Path) -> Iterator[Server]:
         httpd.server_close()
         thread.join(timeout=5)
     assert not thread.is_alive()
+
+
+@pytest.fixture(scope="session")
+def manifold(dataset60: MocapDataset) -> Manifold:
+    """A quick GPLVM on two trials at 60 Hz (the slowest and the fastest walk)."""
+    ds = MocapDataset(dataset60.root, (dataset60["07_04"], dataset60["07_12"]), dataset60.hashes)
+    frames = PoseFrames.from_dataset(ds)
+    model = fit_gplvm(frames.Y, GPLVMConfig(max_iters=20, warm_start_iters=30), segments=frames.bounds)
+    return Manifold(model, frames)

@@ -142,6 +142,12 @@ def fit(
         int,
         typer.Option(help="Kernel back-constraint X = K(Y, Y_basis) A with this many basis poses (0: off)."),
     ] = 0,
+    smoothness: Annotated[
+        float | None,
+        typer.Option(
+            help="Weight of the scale-free smoothness prior on the latent paths (0: the paper's plain GPLVM)."
+        ),
+    ] = None,
     dims: Annotated[tuple[int, int], typer.Option(help="Latent dims to plot (0-based).")] = (0, 1),
     force: Annotated[bool, typer.Option(help="Overwrite a run that already holds a manifold.")] = False,
 ) -> None:
@@ -160,6 +166,8 @@ def fit(
         device=device,
         back_constraint_basis=back_constraint,
     )
+    if smoothness is not None:
+        cfg = dataclasses.replace(cfg, temporal_smoothness=smoothness)
     opts = FitOptions(
         out=output, data=_data_dir(data, data_opt), fps=fps, force=force, plot_dims=dims, gplvm=cfg
     )
@@ -197,6 +205,10 @@ def train(
     predict: Annotated[
         str, typer.Option(help="What the head predicts: delta (X_t+1 - X_t) or state.")
     ] = "delta",
+    input_noise: Annotated[
+        float | None,
+        typer.Option(help="Noise on input latents, in median latent steps (0: the paper's training)."),
+    ] = None,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
     seed: Annotated[int, typer.Option(help="Seed (weights, shuffling, dropout).")] = 0,
     resume: Annotated[
@@ -215,7 +227,16 @@ def train(
     if predict not in ("delta", "state"):
         raise MotionManifoldError(f"--predict must be delta or state, got {predict!r}")
     net = NetworkConfig(variant=variant, n_control=n_control, predict_delta=predict == "delta")
-    cfg = TrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, rollout=rollout, seed=seed, device=device)
+    cfg = TrainConfig(
+        epochs=epochs,
+        batch_size=batch_size,
+        lr=lr,
+        rollout=rollout,
+        seed=seed,
+        device=device,
+    )
+    if input_noise is not None:
+        cfg = dataclasses.replace(cfg, input_noise=input_noise)
     opts = TrainOptions(run=run, network=net, train=cfg, resume=resume, force=force)
     with Progress(
         TextColumn(f"train {variant}"),
@@ -232,6 +253,117 @@ def train(
             ),
         )
     typer.echo(f"wrote {out}")
+
+
+@app.command()
+def synthesize(
+    run: Annotated[Path, typer.Argument(help="Run folder with a fitted manifold and a trained DYN.")],
+    start: Annotated[
+        str, typer.Option(help="Initial state: TRIAL@PHASE (PHASE in [0, 1)) or a latent point x1,x2,...")
+    ],
+    output: Annotated[Path, typer.Option("--output", "-o", help="BVH file to write.")],
+    frames: Annotated[int, typer.Option(help="Frames to synthesize (60 Hz), the start included.")] = 1000,
+    control: Annotated[
+        list[str] | None,
+        typer.Option(help="FRAME:TARGET+COUNT, e.g. 100:07_12+20 (a trial or a latent point); repeatable."),
+    ] = None,
+    variant: Annotated[str, typer.Option(help="Which trained DYN: full, no-attention or no-gplvm.")] = "full",
+    gif: Annotated[
+        Path | None, typer.Option(help="Also write a stick-figure animation (.gif or .mp4).")
+    ] = None,
+    json_out: Annotated[
+        Path | None, typer.Option("--json", help="Also write the latent path, variance and controls as JSON.")
+    ] = None,
+    reset_every: Annotated[
+        int | None,
+        typer.Option(help="Re-derive the GRU state from the control context every K frames (0: never)."),
+    ] = None,
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+) -> None:
+    """Synthesize motion with default and target control (the paper's Algorithm 1)."""
+    from .control.run import SynthesizeOptions, synthesize_run
+    from .control.schedule import parse_control, parse_start
+    from .control.synthesis import SynthesisConfig
+
+    _check_device(device)
+    opts = SynthesizeOptions(
+        run=run,
+        start=parse_start(start),
+        output=output,
+        schedule=tuple(parse_control(c) for c in control or []),
+        variant=variant,
+        synthesis=SynthesisConfig(frames=frames)
+        if reset_every is None
+        else SynthesisConfig(frames=frames, reset_every=reset_every),
+        gif=gif,
+        json=json_out,
+        device=device,
+    )
+    r = synthesize_run(opts)
+    typer.echo(
+        f"wrote {output}: {r.frames} frames ({r.seconds:.1f} s), forward speed {r.forward_speed:.2f} m/s, "
+        f"stride {_fmt(r.stride_length, 2)} m / {_fmt(r.stride_period, 2)} s, "
+        f"{r.off_manifold} frames off the manifold, walking for {r.stable_frames} frames"
+    )
+
+
+@app.command()
+def figures(
+    run: Annotated[Path, typer.Argument(help="Run folder with a fitted manifold and a trained DYN.")],
+    output: Annotated[
+        Path | None, typer.Option("--output", "-o", help="Folder for the PNGs (default RUN/figures-VARIANT).")
+    ] = None,
+    variant: Annotated[str, typer.Option(help="Which trained DYN: full, no-attention or no-gplvm.")] = "full",
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+) -> None:
+    """Fig. 3 (three syntheses: latent paths, knee height, pose strips) and Fig. 5 (a transition)."""
+    from .control.figures import make_figures
+    from .control.synthesis import SynthesisContext
+    from .dynamics.run import load_trained
+
+    _check_device(device)
+    trained = load_trained(run, variant, device)
+    out = output if output is not None else run / f"figures-{variant}"
+    for p in make_figures(SynthesisContext(trained.model, trained.latent), out):
+        typer.echo(f"wrote {p}")
+
+
+@app.command()
+def reproduce(
+    data: DataArg = None,
+    data_opt: DataOpt = None,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Report folder.")] = Path("report"),
+    profile: Annotated[
+        str, typer.Option(help="paper (the paper's schedule, hours) or quick (the same pipeline in minutes).")
+    ] = "quick",
+    seed: Annotated[int, typer.Option(help="Seed of every stage.")] = 0,
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    force: Annotated[bool, typer.Option(help="Make a finished report again.")] = False,
+) -> None:
+    """Fit, train the three variants, run both experiments of the paper, write REPORT/report.md."""
+    from .evaluation.reproduce import ReproduceOptions
+    from .evaluation.reproduce import reproduce as run_reproduce
+
+    _check_device(device)
+    opts = ReproduceOptions(
+        out=output, data=_data_dir(data, data_opt), profile=profile, seed=seed, device=device, force=force
+    )
+    start = [0.0]
+
+    def stage(name: str) -> None:
+        import time
+
+        now = time.perf_counter()
+        if not start[0]:
+            start[0] = now
+        typer.echo(f"[{now - start[0]:7.1f} s] {name}", err=True)
+
+    def epoch(variant: str, e: int, total: int) -> None:
+        if e == total or e % max(1, total // 10) == 0:
+            typer.echo(f"            train {variant}: epoch {e}/{total}", err=True)
+
+    path = run_reproduce(opts, stage, epoch)
+    typer.echo(f"wrote {path}")
 
 
 def _check_device(device: str) -> None:

@@ -16,21 +16,10 @@ from motionmanifold.dynamics.network import DYN
 from motionmanifold.dynamics.run import TrainOptions, dynamics_dir, train_run
 from motionmanifold.dynamics.train import CHECKPOINT, MODEL, load_checkpoint, train, window_loss
 from motionmanifold.errors import MotionManifoldError
-from motionmanifold.features.frames import PoseFrames
-from motionmanifold.manifold.gplvm import GPLVMConfig, fit_gplvm
 from motionmanifold.manifold.io import Manifold, save_manifold
-from motionmanifold.mocap.dataset import MocapDataset
 
 SMALL = NetworkConfig(hidden=16, embed=16, mlp_hidden=16, n_control=4)
 QUICK = TrainConfig(epochs=3, window=8, batch_size=16, lr=3e-3)
-
-
-@pytest.fixture(scope="module")
-def manifold(dataset60: MocapDataset) -> Manifold:
-    ds = MocapDataset(dataset60.root, (dataset60["07_04"], dataset60["07_12"]), dataset60.hashes)
-    frames = PoseFrames.from_dataset(ds)
-    model = fit_gplvm(frames.Y, GPLVMConfig(max_iters=20, warm_start_iters=30), segments=frames.bounds)
-    return Manifold(model, frames)
 
 
 @pytest.fixture(scope="module")
@@ -68,12 +57,12 @@ def test_step_matches_the_teacher_forced_window(latent: LatentSpace) -> None:
     tr, _ = make_windows(latent.frames.bounds, 8, SMALL.n_control, 0.2)
     inp, ctl = tr.inputs[:3], tr.controls[:3]
     with torch.no_grad():
-        full = model(tables.X[inp], tables.FX[inp], tables.X[ctl], tables.FX[ctl])
+        full = model(tables.X[inp], tables.FX_in[inp], tables.X[ctl], tables.FX_in[ctl])
         h = None
         steps = []
         for i in range(8):
             x, h = model.step(
-                tables.X[inp[:, i]], tables.FX[inp[:, i]], tables.X[ctl[:, i]], tables.FX[ctl[:, i]], h
+                tables.X[inp[:, i]], tables.FX_in[inp[:, i]], tables.X[ctl[:, i]], tables.FX_in[ctl[:, i]], h
             )
             steps.append(x)
     torch.testing.assert_close(torch.stack(steps, 1)[:, 0], full[:, 0])  # same start state
@@ -96,7 +85,7 @@ def test_loss_is_eq_11(latent: LatentSpace) -> None:
     inp, ctl = tr.inputs[:4], tr.controls[:4]
     with torch.no_grad():
         loss, lat, pose = window_loss(model, latent.decoder, tables, inp, ctl, 0.1)
-        pred = model(tables.X[inp], tables.FX[inp], tables.X[ctl], tables.FX[ctl])
+        pred = model(tables.X[inp], tables.FX_in[inp], tables.X[ctl], tables.FX_in[ctl])
         y = latent.decoder.decode_mean(pred.double()).float()
     assert float(lat) == pytest.approx(float(((pred - tables.X[inp + 1]) ** 2).sum(-1).mean()), rel=1e-5)
     assert float(pose) == pytest.approx(float(((y - tables.Y[inp + 1]) ** 2).sum(-1).mean()), rel=1e-5)

@@ -194,15 +194,19 @@ def test_back_constraint_maps_equal_poses_to_equal_latents() -> None:
     assert np.linalg.norm(free.X[60] - free.X[5]) > 1e-6  # without it nothing ties them
 
 
-def test_temporal_prior_gradient() -> None:
+def test_temporal_prior_gradient_and_scale_freedom() -> None:
     from motionmanifold.manifold.gplvm import temporal_prior
 
     X = torch.randn(6, 2, dtype=D64)
     links = torch.tensor([1.0, 1.0, 0.0, 1.0, 1.0], dtype=D64)  # two trials: rows 0-2 and 3-5
     value, grad = temporal_prior(X, links, 3.0)
-    expected = 1.5 * sum(float(((X[t + 1] - X[t]) ** 2).sum()) for t in (0, 1, 3, 4))
-    assert value == pytest.approx(expected)
+    S = sum(float(((X[t + 1] - X[t]) ** 2).sum()) for t in (0, 1, 3, 4))
+    V = float(((X - X.mean(0)) ** 2).sum())
+    assert value == pytest.approx(1.5 * 6 * S / V)
     Xg = X.clone().requires_grad_(True)
     d = (Xg[1:] - Xg[:-1]) * links[:, None]
-    (1.5 * (d * d).sum()).backward()
+    c = Xg - Xg.mean(0)
+    (1.5 * 6 * (d * d).sum() / (c * c).sum()).backward()
     torch.testing.assert_close(grad, Xg.grad)
+    # shrinking the latent space does not lower it
+    assert temporal_prior(0.1 * X, links, 3.0)[0] == pytest.approx(value)

@@ -46,6 +46,14 @@ class TrainConfig:
     pose_weight: float = 0.1  # lambda of eq. 11
     validation_fraction: float = 0.2  # the last part of every trial is held out
     rollout: int = 0  # > 0: feed the model its own predictions for this many steps of each window
+    # Gaussian noise on the input and control latents, per dimension this fraction of the data's
+    # median latent step, drawn once per frame and epoch; the targets stay clean, so DYN learns to
+    # step back onto the path. Off by default: on the smoothed manifold it did not lengthen stable
+    # synthesis (benchmarks/bench_dynamics_options.py)
+    input_noise: float = 0.0
+    decoder_precision: str = (
+        "float32"  # of the decoder copy the loss runs through (see train.training_decoder)
+    )
     seed: int = 0
     device: str = "cpu"
 
@@ -58,6 +66,12 @@ class TrainConfig:
             raise MotionManifoldError(
                 f"validation fraction must be in [0, 1), got {self.validation_fraction}"
             )
+        if self.decoder_precision not in ("float32", "float64"):
+            raise MotionManifoldError(
+                f"decoder precision must be float32 or float64, got {self.decoder_precision!r}"
+            )
+        if not 0.0 <= self.input_noise <= 100.0:
+            raise MotionManifoldError(f"input noise must be in [0, 100], got {self.input_noise}")
         if not 0 <= self.rollout <= self.window:
             raise MotionManifoldError(
                 f"rollout must be between 0 and the window ({self.window}), got {self.rollout}"

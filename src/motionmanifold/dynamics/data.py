@@ -16,7 +16,7 @@ import torch
 from numpy.typing import NDArray
 
 from ..errors import MotionManifoldError
-from .latent import LatentSpace
+from .latent import LatentSpace, PoseDecoder
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,17 +62,32 @@ def _index(starts: list[tuple[int, int]], window: int, n: int) -> Windows:
 
 @dataclass(frozen=True, eq=False)
 class FrameTables:
-    """Per-frame tensors the windows index: latents X, decoded poses F(X) (Theta's input) and the
-    real poses Y (the loss's target), float32 on the training device."""
+    """Per-frame tensors the windows index, float32 on the training device: the latents X and real
+    poses Y (the loss's targets), and the inputs DYN reads, X_in and their decoded poses F(X_in)
+    (Theta's input): X itself, or X with noise (see :meth:`perturbed`)."""
 
     X: torch.Tensor
-    FX: torch.Tensor
     Y: torch.Tensor
+    X_in: torch.Tensor
+    FX_in: torch.Tensor
 
     @classmethod
     def build(cls, latent: LatentSpace, device: torch.device) -> FrameTables:
         X64 = torch.as_tensor(latent.X, dtype=torch.float64)
-        with torch.no_grad():
-            FX = torch.cat([latent.decoder.decode_mean(X64[k : k + 2048]) for k in range(0, len(X64), 2048)])
-        Y = torch.as_tensor(latent.frames.Y)
-        return cls(X64.float().to(device), FX.float().to(device), Y.float().to(device))
+        FX = decode_all(latent.decoder, X64)
+        X = X64.float().to(device)
+        return cls(X, torch.as_tensor(latent.frames.Y).float().to(device), X, FX.float().to(device))
+
+    def perturbed(self, std: float, decoder: PoseDecoder) -> FrameTables:
+        """Inputs with Gaussian noise of ``std`` per latent dimension, drawn from torch's global
+        generator, their poses decoded from the noisy latents; the targets stay clean. One draw per
+        frame, shared by all the windows that hold the frame (training draws it once per epoch:
+        decoding N frames once is ~20x cheaper than decoding every window's frames)."""
+        X_in = self.X + std * torch.randn_like(self.X)
+        return FrameTables(self.X, self.Y, X_in, decode_all(decoder, X_in).float())
+
+
+def decode_all(decoder: PoseDecoder, X: torch.Tensor, chunk: int = 2048) -> torch.Tensor:
+    """F(X) for many latents, in chunks (a chunk's kernel is chunk x N), without autograd."""
+    with torch.no_grad():
+        return torch.cat([decoder.decode_mean(X[k : k + chunk]) for k in range(0, len(X), chunk)])

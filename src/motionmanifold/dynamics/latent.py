@@ -3,6 +3,7 @@ PCA of the same dimension with its linear decoder (so the comparison isolates th
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -13,7 +14,7 @@ from torch import nn
 
 from ..features.frames import PoseFrames
 from ..manifold.gplvm import pca
-from ..manifold.io import Manifold
+from ..manifold.io import Manifold, pose_hash
 from ..manifold.settings import DTYPE
 
 
@@ -60,6 +61,12 @@ class LatentSpace:
     @property
     def pose_dim(self) -> int:
         return int(self.frames.Y.shape[1])
+
+    def fingerprint(self) -> str:
+        """A hash of the latents and the poses they stand for: a model trained here fits no other space."""
+        h = hashlib.sha256(np.ascontiguousarray(self.X).tobytes())
+        h.update(pose_hash(self.frames).encode())
+        return h.hexdigest()
 
     @classmethod
     def from_manifold(cls, manifold: Manifold, kind: str = "gplvm") -> LatentSpace:

@@ -9,6 +9,8 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import torch
+
 from ..errors import MotionManifoldError
 from ..fileio import atomic_write_csv, atomic_write_json
 from ..manifold.io import load_manifold
@@ -17,7 +19,8 @@ from ..provenance import provenance
 from ..viz.loss_plot import plot_losses
 from .config import NetworkConfig, TrainConfig
 from .latent import LatentSpace
-from .train import CHECKPOINT, MODEL, EpochLog, train
+from .network import DYN
+from .train import CHECKPOINT, MODEL, EpochLog, load_checkpoint, train
 
 
 @dataclass(frozen=True)
@@ -83,3 +86,53 @@ def train_run(
 
 def _write_csv(path: Path, log: list[EpochLog]) -> None:
     atomic_write_csv(path, list(asdict(log[0])), (list(asdict(e).values()) for e in log))
+
+
+@dataclass(frozen=True, eq=False)
+class TrainedDynamics:
+    """A finished training of RUN/dynamics-<variant>, ready for synthesis."""
+
+    model: DYN
+    latent: LatentSpace
+    network: NetworkConfig
+    log: list[EpochLog]
+    folder: Path
+
+
+def load_trained(run: Path, variant: str = "full", device: str = "cpu") -> TrainedDynamics:
+    """The trained DYN of RUN and the latent space it steps in; refuses an unfinished training, a
+    model from another version, or one trained on another manifold than RUN's."""
+    folder = dynamics_dir(run, variant)
+    manifold_file = run / MANIFOLD_FILE
+    if not manifold_file.is_file():
+        raise MotionManifoldError(f"{run}: no {MANIFOLD_FILE}; is this a motionmanifold run folder?")
+    if not (folder / MODEL).is_file():
+        if (folder / CHECKPOINT).is_file():
+            raise MotionManifoldError(
+                f"{folder}: training is unfinished; "
+                f"run `motionmanifold train {run} --variant {variant} --resume`"
+            )
+        raise MotionManifoldError(
+            f"{folder}: no trained model; run `motionmanifold train {run} --variant {variant}`"
+        )
+    payload = load_checkpoint(folder / MODEL)
+    manifold = load_manifold(manifold_file, device=device)
+    try:
+        net = NetworkConfig(**payload["network"])  # type: ignore[arg-type]
+    except TypeError as e:
+        raise MotionManifoldError(f"{folder / MODEL}: network options of another version ({e})") from None
+    latent = LatentSpace.from_manifold(manifold, str(payload["latent_kind"]))
+    if payload.get("latent_hash") != latent.fingerprint():
+        raise MotionManifoldError(f"{folder / MODEL}: trained on another manifold than {manifold_file}")
+    if (latent.dim, latent.pose_dim) != (payload["latent_dim"], payload["pose_dim"]):
+        raise MotionManifoldError(f"{folder / MODEL}: made for a latent space of another shape than {run}'s")
+    model = DYN(latent.dim, latent.pose_dim, net)
+    try:
+        model.load_state_dict(payload["model"])  # type: ignore[arg-type]
+    except RuntimeError as e:
+        raise MotionManifoldError(
+            f"{folder / MODEL}: weights do not fit the network ({str(e).splitlines()[0]})"
+        ) from None
+    model = model.to(torch.device(device)).eval()
+    log = [EpochLog(**e) for e in payload["log"]]  # type: ignore[attr-defined]
+    return TrainedDynamics(model, latent, net, log, folder)

@@ -11,9 +11,12 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from copy import deepcopy
 from dataclasses import asdict, dataclass
+from itertools import pairwise
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from ..errors import MotionManifoldError
@@ -49,35 +52,33 @@ def window_loss(
     pose_weight: float,
     rollout: int = 0,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(loss, latent term, pose term) of a batch of windows (B, T) / (B, T, n)."""
+    """(loss, latent term, pose term) of a batch of windows (B, T) / (B, T, n). DYN reads the
+    tables' inputs (X_in, F(X_in)); the targets are the clean X and Y."""
     targets = inputs + 1
+    # each frame once: the n-state histories of a window's steps overlap n-fold, and a step's
+    # history ends with its own input (see data.history_index)
+    frames, where = torch.unique(controls, return_inverse=True)
+    x, fx = tables.X_in[frames], tables.FX_in[frames]
     if rollout == 0:
-        # each frame's Theta once: the n-state histories of a window's steps overlap n-fold
-        frames, where = torch.unique(controls, return_inverse=True)
-        e_c = model.theta(tables.X[frames], tables.FX[frames])[where]
-        # a step's history ends with its own input (see data.history_index)
-        pred = model.forward_embedded(tables.X[inputs], e_c[:, :, -1], e_c)
+        e_c = model.theta(x, fx)[where]
+        pred = model.forward_embedded(x[where[:, :, -1]], e_c[:, :, -1], e_c)
     else:
-        pred = _rollout(model, decoder, tables, inputs, controls, rollout)
-    pose = decoder.decode_mean(pred.double()).float()
+        pred = _rollout(model, decoder, x, fx, where, rollout)
+    pose = decoder.decode_mean(pred).float()
     latent_term = ((pred - tables.X[targets]) ** 2).sum(-1).mean()
     pose_term = ((pose - tables.Y[targets]) ** 2).sum(-1).mean()
     return latent_term + pose_weight * pose_term, latent_term, pose_term
 
 
 def _rollout(
-    model: DYN,
-    decoder: PoseDecoder,
-    tables: FrameTables,
-    inputs: torch.Tensor,
-    controls: torch.Tensor,
-    k: int,
+    model: DYN, decoder: PoseDecoder, X: torch.Tensor, FX: torch.Tensor, controls: torch.Tensor, k: int
 ) -> torch.Tensor:
     """Teacher forcing for the first T - k steps, then the model's own predictions as inputs and
-    in the control history, as in synthesis under default control."""
-    T = inputs.shape[1]
-    cx, cy = tables.X[controls[:, 0]], tables.FX[controls[:, 0]]
-    x, y = tables.X[inputs[:, 0]], tables.FX[inputs[:, 0]]
+    in the control history, as in synthesis under default control. ``controls`` (B, T, n) index
+    the rows of X and FX; a step's input is the last state of its history."""
+    T = controls.shape[1]
+    cx, cy = X[controls[:, 0]], FX[controls[:, 0]]
+    x, y = cx[:, -1], cy[:, -1]
     h: torch.Tensor | None = None
     preds = []
     for i in range(T):
@@ -86,12 +87,31 @@ def _rollout(
         if i + 1 == T:
             break
         if i + 1 < T - k:
-            x, y = tables.X[inputs[:, i + 1]], tables.FX[inputs[:, i + 1]]
+            x, y = X[controls[:, i + 1, -1]], FX[controls[:, i + 1, -1]]
         else:
-            x, y = x_next, decoder.decode_mean(x_next.double()).float()
+            x, y = x_next, decoder.decode_mean(x_next).float()
         cx = torch.cat([cx[:, 1:], x.unsqueeze(1)], dim=1)
         cy = torch.cat([cy[:, 1:], y.unsqueeze(1)], dim=1)
     return torch.stack(preds, dim=1)
+
+
+def training_decoder(decoder: PoseDecoder, precision: str) -> PoseDecoder:
+    """The decoder the loss back-propagates through: a float32 copy by default. The GP itself is
+    fitted and stored in float64; its float32 copy decodes the training latents within 0.002
+    standardized units of it (Y has std 0.5) and makes an epoch about 17% faster on CPU (more on GPUs,
+    whose float64 throughput is a fraction of float32's)."""
+    if precision == "float64" or not isinstance(decoder, torch.nn.Module):
+        return decoder
+    copy: PoseDecoder = deepcopy(decoder).float()
+    return copy
+
+
+def median_step(latent: LatentSpace) -> float:
+    """The median length of a frame-to-frame latent step within the trials."""
+    steps = [
+        np.linalg.norm(np.diff(latent.X[lo:hi], axis=0), axis=1) for lo, hi in pairwise(latent.frames.bounds)
+    ]
+    return float(np.median(np.concatenate(steps)))
 
 
 def evaluate(
@@ -141,6 +161,7 @@ def _save(
         "network": asdict(net),
         "train": cfg.as_dict(),
         "latent_kind": latent.kind,
+        "latent_hash": latent.fingerprint(),
         "latent_dim": latent.dim,
         "pose_dim": latent.pose_dim,
     }
@@ -191,19 +212,21 @@ def train(
         state.optimizer.load_state_dict(ck["optimizer"])  # type: ignore[arg-type]
         state.scheduler.load_state_dict(ck["scheduler"])  # type: ignore[arg-type]
         state.log = [EpochLog(**e) for e in ck["log"]]  # type: ignore[attr-defined]
-    decoder = latent.decoder
+    decoder = training_decoder(latent.decoder, cfg.decoder_precision)
+    noise = cfg.input_noise * median_step(latent)
     for epoch in range(len(state.log) + 1, cfg.epochs + 1):
         t0 = time.perf_counter()
         torch.manual_seed(cfg.seed * 100_003 + epoch)  # shuffling and dropout of this epoch only
         state.model.train()
         perm = torch.randperm(len(train_w))
+        inputs = tables.perturbed(noise, decoder) if noise > 0 else tables
         sums = torch.zeros(3, dtype=torch.float64)
         n_batches = (len(perm) + cfg.batch_size - 1) // cfg.batch_size
         for b in range(n_batches):
             idx = perm[b * cfg.batch_size : (b + 1) * cfg.batch_size]
             inp, ctl = train_w.inputs[idx].to(device), train_w.controls[idx].to(device)
             loss, lat, pose = window_loss(
-                state.model, decoder, tables, inp, ctl, cfg.pose_weight, cfg.rollout
+                state.model, decoder, inputs, inp, ctl, cfg.pose_weight, cfg.rollout
             )
             if not torch.isfinite(loss):
                 raise MotionManifoldError(

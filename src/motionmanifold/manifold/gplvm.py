@@ -46,8 +46,10 @@ class GPLVMConfig:
     warm_start_stride: int = 4  # exact model: first fit every s-th frame (1 = no warm start)
     warm_start_iters: int = 300
     latent_prior: bool = True
-    # GPDM-like random-walk prior on each trial's latent path, w/2 sum ||x_t+1 - x_t||^2 (0 = off)
-    temporal_smoothness: float = 0.0
+    # scale-free smoothness prior on the latent paths (see temporal_prior; 0 = off, the paper's
+    # plain GPLVM). Beyond the paper: without it MAP latent paths jump (95th-percentile step 8x the
+    # median) and default-control synthesis froze (benchmarks/bench_dynamics_options.py)
+    temporal_smoothness: float = 1000.0
     # kernel back-constraint X = K(Y, Y_basis) A: similar poses get nearby latents (0 = off)
     back_constraint_basis: int = 0
     back_constraint_scale: float = 1.0  # times the median distance between basis poses
@@ -209,13 +211,22 @@ def sparse_objective(
 
 
 def temporal_prior(X: torch.Tensor, links: torch.Tensor, weight: float) -> tuple[float, torch.Tensor]:
-    """Random-walk prior on latent paths: w/2 sum ||x_{t+1} - x_t||^2 over the ``links`` (N-1,)
-    that join frames of the same trial; returns the value and its gradient wrt X."""
+    """Scale-free smoothness prior on latent paths: w/2 N S / V, with S = sum ||x_{t+1} - x_t||^2
+    over the ``links`` (N-1,) that join frames of the same trial and V = sum ||x_t - mean||^2.
+    A plain random-walk prior w/2 S can be lowered by shrinking the whole latent space (the RBF
+    lengthscales shrink with it at no cost to the likelihood); the ratio S / V cannot. Returns the
+    value and its gradient wrt X."""
+    n = X.shape[0]
     diff = (X[1:] - X[:-1]) * links[:, None]
-    grad = torch.zeros_like(X)
-    grad[1:] += weight * diff
-    grad[:-1] -= weight * diff
-    return 0.5 * weight * float((diff * diff).sum()), grad
+    centred = X - X.mean(dim=0)
+    S = (diff * diff).sum()
+    V = (centred * centred).sum().clamp_min(1e-300)
+    dS = torch.zeros_like(X)
+    dS[1:] += 2.0 * diff
+    dS[:-1] -= 2.0 * diff
+    c = 0.5 * weight * n
+    grad = c * (dS / V - (S / V**2) * 2.0 * centred)
+    return float(c * S / V), grad
 
 
 def fit_gplvm(
@@ -402,7 +413,8 @@ def _optimize(
             obj, jit = sparse_objective(X, Z, p, Yt, cfg.latent_prior, cfg.jitter)
             if smoothness > 0:
                 diff = (X[1:] - X[:-1]) * links[:, None]
-                obj = obj + 0.5 * smoothness * (diff * diff).sum()
+                centred = X - X.mean(dim=0)
+                obj = obj + 0.5 * smoothness * X.shape[0] * (diff * diff).sum() / (centred * centred).sum()
             (grad,) = torch.autograd.grad(obj, t)
             value = float(obj.detach())
         if not math.isfinite(value):

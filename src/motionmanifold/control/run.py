@@ -1,0 +1,100 @@
+"""``motionmanifold synthesize RUN``: Algorithm 1 on a trained DYN, written as BVH (and optionally
+a GIF/MP4 animation and a JSON record of the latent path, its GP variance and the controls)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..dynamics.run import load_trained
+from ..errors import MotionManifoldError
+from ..features.contacts import gait_stats
+from ..fileio import atomic_write_json
+from ..mocap.bvh import write_bvh
+from ..provenance import provenance
+from .schedule import ControlSegment, Start
+from .synthesis import Synthesis, SynthesisConfig, SynthesisContext, synthesize, to_motion
+
+
+@dataclass(frozen=True)
+class SynthesizeOptions:
+    run: Path
+    start: Start
+    output: Path
+    schedule: tuple[ControlSegment, ...] = ()
+    variant: str = "full"
+    synthesis: SynthesisConfig = field(default_factory=SynthesisConfig)
+    gif: Path | None = None
+    json: Path | None = None
+    device: str = "cpu"
+
+
+@dataclass(frozen=True)
+class SynthesisReport:
+    frames: int
+    seconds: float  # of motion
+    forward_speed: float  # m/s
+    stride_length: float
+    stride_period: float
+    off_manifold: int  # frames
+    stable_frames: int
+
+
+def synthesize_run(opts: SynthesizeOptions) -> SynthesisReport:
+    for out in (opts.output, opts.gif, opts.json):
+        if out is not None and not out.parent.is_dir():
+            raise MotionManifoldError(f"{out}: folder {out.parent} does not exist")
+    if opts.output.suffix.lower() != ".bvh":
+        raise MotionManifoldError(f"-o {opts.output}: the motion is written as BVH; name a .bvh file")
+    trained = load_trained(opts.run, opts.variant, opts.device)
+    ctx = SynthesisContext(trained.model, trained.latent)
+    result = synthesize(ctx, [opts.start], [list(opts.schedule)], opts.synthesis)
+    motion = to_motion(ctx, result, 0, opts.output.stem)
+    write_bvh(motion, opts.output)
+    if opts.gif is not None:
+        from ..viz.animation import animate
+
+        animate(motion, opts.gif, title=f"{opts.variant}: {describe(opts.start, opts.schedule)}")
+    gait = gait_stats(motion.joint_positions(), motion.skeleton, motion.fps)
+    report = SynthesisReport(
+        frames=motion.n_frames,
+        seconds=motion.duration,
+        forward_speed=motion.mean_forward_speed(),
+        stride_length=gait.stride_length,
+        stride_period=gait.stride_period,
+        off_manifold=int(result.off_manifold[0].sum()),
+        stable_frames=int(result.stable_frames[0]),
+    )
+    if opts.json is not None:
+        atomic_write_json(opts.json, record(opts, trained.folder, result, motion.root_positions, report))
+    return report
+
+
+def describe(start: Start, schedule: tuple[ControlSegment, ...]) -> str:
+    where = (
+        f"{start.trial}@{start.phase:g}" if start.trial is not None else ",".join(map(str, start.point or ()))
+    )
+    return " ".join([where, *(f"{s.start}:{s.target}+{s.count}" for s in schedule)])
+
+
+def record(
+    opts: SynthesizeOptions, folder: Path, result: Synthesis, root: np.ndarray, report: SynthesisReport
+) -> dict[str, object]:
+    off = np.flatnonzero(result.off_manifold[0])
+    return {
+        "run": str(opts.run),
+        "model": str(folder),
+        "request": describe(opts.start, opts.schedule),
+        "config": {"frames": opts.synthesis.frames, "reset_every": opts.synthesis.reset_every},
+        "summary": {
+            k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in vars(report).items()
+        },
+        "off_manifold_frames": off.tolist(),
+        "latents": np.round(result.latents[0], 6).tolist(),
+        "variance": np.round(result.variance[0], 8).tolist(),
+        "control": result.control[0].tolist(),
+        "root_positions": np.round(root, 5).tolist(),
+        "provenance": provenance(),
+    }

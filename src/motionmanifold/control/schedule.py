@@ -1,0 +1,130 @@
+"""What a synthesis is asked for: where it starts and which control states steer it when.
+
+- A start ``TRIAL@PHASE`` is a frame of a training trial, ``PHASE`` in [0, 1) its position as a
+  fraction of the trial's length (the paper's "phase" of a sequence); ``x1,x2,...`` is a latent point.
+- A control segment ``FRAME:TARGET+COUNT`` steers frames FRAME .. FRAME+COUNT-1 towards TARGET, a
+  trial name or a latent point ``x1,x2,...``; frames outside every segment are under default control.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from itertools import pairwise
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import MotionManifoldError
+
+
+@dataclass(frozen=True)
+class Start:
+    trial: str | None = None
+    phase: float = 0.0
+    point: tuple[float, ...] | None = None  # a latent point instead of a trial
+
+    def __post_init__(self) -> None:
+        if (self.trial is None) == (self.point is None):
+            raise MotionManifoldError("a start is either a trial with a phase or a latent point")
+        if not (0.0 <= self.phase < 1.0):
+            raise MotionManifoldError(f"--start phase must be in [0, 1), got {self.phase}")
+
+
+@dataclass(frozen=True)
+class ControlSegment:
+    start: int  # first frame it steers
+    count: int
+    trial: str | None = None
+    point: tuple[float, ...] | None = None
+
+    @property
+    def stop(self) -> int:
+        return self.start + self.count
+
+    @property
+    def target(self) -> str:
+        return self.trial if self.trial is not None else ",".join(f"{v:g}" for v in self.point or ())
+
+
+def _point(text: str, what: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise MotionManifoldError(f"{what}: {text!r} is neither a trial name nor a latent point") from None
+    if not all(math.isfinite(v) for v in values):
+        raise MotionManifoldError(f"{what}: latent point {text!r} is not finite")
+    return values
+
+
+def _looks_numeric(text: str) -> bool:
+    return "," in text or text.lstrip("+-").replace(".", "", 1).replace("e", "", 1).isdigit()
+
+
+def parse_start(text: str) -> Start:
+    """``07_04@0.3`` or a latent point ``0.1,-0.5,0.2``."""
+    if "@" in text:
+        trial, _, phase = text.rpartition("@")
+        try:
+            value = float(phase)
+        except ValueError:
+            raise MotionManifoldError(f"--start {text!r}: phase {phase!r} is not a number") from None
+        if not trial:
+            raise MotionManifoldError(f"--start {text!r}: no trial before '@'")
+        if not (0.0 <= value < 1.0):
+            raise MotionManifoldError(f"--start {text!r}: phase must be in [0, 1), got {value}")
+        return Start(trial=trial, phase=value)
+    if _looks_numeric(text):
+        return Start(point=_point(text, "--start"))
+    return Start(trial=text, phase=0.0)
+
+
+def parse_control(text: str) -> ControlSegment:
+    """``100:07_12+20``: from frame 100, 20 frames steered towards trial 07_12."""
+    head, colon, rest = text.partition(":")
+    target, plus, count = rest.rpartition("+")
+    if not colon or not plus or not target:
+        raise MotionManifoldError(f"--control {text!r}: expected FRAME:TARGET+COUNT, e.g. 100:07_12+20")
+    try:
+        start, n = int(head), int(count)
+    except ValueError:
+        raise MotionManifoldError(f"--control {text!r}: FRAME and COUNT must be whole numbers") from None
+    if start < 1 or n < 1:
+        raise MotionManifoldError(f"--control {text!r}: FRAME must be >= 1 and COUNT >= 1")
+    if _looks_numeric(target):
+        return ControlSegment(start, n, point=_point(target, f"--control {text!r}"))
+    return ControlSegment(start, n, trial=target)
+
+
+def check_request(
+    start: Start, schedule: Sequence[ControlSegment], frames: int, trials: Sequence[str], latent_dim: int
+) -> list[ControlSegment]:
+    """The schedule sorted by frame, after checking it against the trials, the latent dimension and
+    the length ``frames`` (frame 0 is the start state)."""
+    if frames < 2:
+        raise MotionManifoldError(f"--frames must be >= 2, got {frames}")
+    known = ", ".join(trials)
+    for name, point, what in [(start.trial, start.point, "--start")] + [
+        (s.trial, s.point, f"--control {s.start}:{s.target}+{s.count}") for s in schedule
+    ]:
+        if name is not None and name not in trials:
+            raise MotionManifoldError(f"{what}: no trial {name!r} (trials: {known})")
+        if point is not None and len(point) != latent_dim:
+            raise MotionManifoldError(f"{what}: a latent point needs {latent_dim} values, got {len(point)}")
+    ordered = sorted(schedule, key=lambda s: s.start)
+    for s in ordered:
+        if s.stop > frames:
+            raise MotionManifoldError(
+                f"--control {s.start}:{s.target}+{s.count} runs past the end (frame {s.stop - 1} of {frames})"
+            )
+    for a, b in pairwise(ordered):
+        if b.start < a.stop:
+            raise MotionManifoldError(
+                f"--control {a.start}:{a.target}+{a.count} and {b.start}:{b.target}+{b.count} overlap"
+            )
+    return ordered
+
+
+def point_array(point: tuple[float, ...]) -> NDArray[np.float64]:
+    return np.asarray(point, dtype=np.float64)

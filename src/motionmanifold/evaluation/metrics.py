@@ -1,0 +1,106 @@
+"""Motion-quality measures beyond the paper, for syntheses and, as the reference, for the real trials.
+
+- foot skating: of the frame pairs in which a foot (its lowest joint) is within 5 cm of the ground
+  in both frames, the share in which it slides faster than 0.5 m/s horizontally;
+- jerk: the mean norm of the third time derivative of the joint positions (m/s^3);
+- bone-length consistency: the largest relative deviation of a bone's length from the skeleton's;
+- NPSS (Gopalakrishnan et al. 2019): the power-spectrum similarity of two feature sequences, the
+  earth mover's distance between their normalised spectra per feature, weighted by the reference's
+  power (0 = identical spectra);
+- speed tracking: the relative error of the forward speed reached after a transition against the
+  target trial's mean speed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..features.contacts import CMU_FEET, foot_contacts
+from ..mocap.motion import Motion
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class MotionQuality:
+    foot_skating: float
+    jerk: float
+    bone_error: float
+
+    def as_dict(self) -> dict[str, float]:
+        return {"foot_skating": self.foot_skating, "jerk": self.jerk, "bone_error": self.bone_error}
+
+
+def foot_skating(motion: Motion, height: float = 0.05, speed: float = 0.5) -> float:
+    pos = motion.joint_positions()
+    fc = foot_contacts(pos, motion.skeleton, motion.fps)
+    low_pairs = 0
+    sliding = 0
+    for foot, names in CMU_FEET.items():
+        if foot not in fc.heights:
+            continue
+        joints = [motion.skeleton.index(n) for n in names]
+        low = fc.heights[foot] < height
+        both = low[1:] & low[:-1]
+        v = np.linalg.norm(np.diff(pos[:, joints][:, :, [0, 2]], axis=0), axis=-1).min(axis=1) * motion.fps
+        low_pairs += int(both.sum())
+        sliding += int((both & (v > speed)).sum())
+    return sliding / low_pairs if low_pairs else float("nan")
+
+
+def mean_jerk(motion: Motion) -> float:
+    pos = motion.joint_positions()
+    if len(pos) < 4:
+        return float("nan")
+    jerk = np.diff(pos, n=3, axis=0) * motion.fps**3
+    return float(np.linalg.norm(jerk, axis=-1).mean())
+
+
+def bone_error(motion: Motion) -> float:
+    pos = motion.joint_positions()
+    sk = motion.skeleton
+    worst = 0.0
+    for j, p in enumerate(sk.parents):
+        rest = float(np.linalg.norm(sk.offsets[j]))
+        if p < 0 or rest < 1e-9:
+            continue
+        length = np.linalg.norm(pos[:, j] - pos[:, p], axis=-1)
+        worst = max(worst, float(np.abs(length - rest).max() / rest))
+    return worst
+
+
+def motion_quality(motion: Motion) -> MotionQuality:
+    return MotionQuality(foot_skating(motion), mean_jerk(motion), bone_error(motion))
+
+
+def npss(reference: Array, candidate: Array) -> float:
+    """NPSS between two (T, D) feature sequences of the same length (lower is more similar)."""
+    if reference.shape != candidate.shape or reference.ndim != 2:
+        raise ValueError(
+            f"NPSS needs two (T, D) sequences of one shape, got {reference.shape}, {candidate.shape}"
+        )
+    p_ref = np.abs(np.fft.rfft(reference, axis=0)) ** 2
+    p_can = np.abs(np.fft.rfft(candidate, axis=0)) ** 2
+    tot_ref = p_ref.sum(axis=0)
+    tot_can = p_can.sum(axis=0)
+    live = (tot_ref > 1e-12) & (tot_can > 1e-12)
+    if not live.any():
+        return float("nan")
+    c_ref = np.cumsum(p_ref[:, live] / tot_ref[live], axis=0)
+    c_can = np.cumsum(p_can[:, live] / tot_can[live], axis=0)
+    emd = np.abs(c_ref - c_can).sum(axis=0)
+    w = tot_ref[live] / tot_ref[live].sum()
+    return float((emd * w).sum())
+
+
+def forward_speed(motion: Motion, last: int | None = None) -> float:
+    """Mean forward speed (m/s) over the whole motion or its last ``last`` frames."""
+    m = (
+        motion
+        if last is None or last >= motion.n_frames
+        else motion.slice(motion.n_frames - last, motion.n_frames)
+    )
+    return m.mean_forward_speed()

@@ -1,0 +1,229 @@
+"""``REPORT/report.md``: the tables of every measure per variant, the figures, and how it was made."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..fileio import atomic_open, atomic_write_json
+from ..manifold.io import Manifold
+from ..provenance import provenance
+from ..viz.evaluation_plots import plot_heatmaps, plot_transition_curves
+from .experiments import Stabilization, Transition
+
+if TYPE_CHECKING:
+    from .reproduce import Profile
+
+
+@dataclass(frozen=True, eq=False)
+class VariantResult:
+    variant: str
+    stabilization: Stabilization
+    transition: Transition
+    foot_skating: float
+    jerk: float
+    bone_error: float
+    npss: float
+    variance: float
+    speed_error: float
+    val_loss: float
+
+    def scalars(self) -> dict[str, float]:
+        s, t = self.stabilization, self.transition
+        return {
+            "diagonal_mass": Stabilization.diagonal_mass(s.ratios),
+            "near_diagonal_mass": Stabilization.near_diagonal_mass(s.ratios),
+            "transition_kept": float(t.kept),
+            "transition_dropped": float(t.dropped),
+            "frames_to_half_r_q": t.frames_to_half(),
+            "final_r_q": t.final_r_q(),
+            "area_r_q": t.area_r_q(),
+            "foot_skating": self.foot_skating,
+            "jerk": self.jerk,
+            "bone_error": self.bone_error,
+            "npss": self.npss,
+            "gp_variance": self.variance,
+            "speed_error": self.speed_error,
+            "val_loss": self.val_loss,
+        }
+
+
+def _f(x: float, digits: int = 3) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + [
+        "| " + " | ".join(r) + " |" for r in rows
+    ]
+
+
+def write_report(
+    out: Path,
+    prof: Profile,
+    results: Sequence[VariantResult],
+    reference: Mapping[str, float],
+    sigma: float,
+    timings: Mapping[str, float],
+    manifold: Manifold,
+) -> Path:
+    frames = manifold.frames
+    names = frames.names
+    heat = {f"DYN {r.variant}": r.stabilization.ratios for r in results}
+    if results:
+        heat = {"real trials (reference)": results[0].stabilization.reference, **heat}
+    plot_heatmaps(heat, names, out / "fig4_stabilization.png")
+    switch = prof.transition.before + 1
+    curves = {r.variant: (r.transition.r_p, r.transition.r_q) for r in results}
+    plot_transition_curves(curves, switch, prof.transition.control, out / "fig6_transition.png")
+    ref_diag = Stabilization.diagonal_mass(results[0].stabilization.reference) if results else float("nan")
+    ref_near = (
+        Stabilization.near_diagonal_mass(results[0].stabilization.reference) if results else float("nan")
+    )
+    st, tr = prof.stabilization, prof.transition
+    lines = [
+        f"# motionmanifold reproduction ({prof.name} profile)",
+        "",
+        f"Data: {len(names)} trials, {frames.Y.shape[0]} frames at {frames.fps:g} Hz; "
+        f"seed {prof.train.seed}; MMD^2 (unbiased, Gaussian kernel) with bandwidth sigma = {sigma:.3f} "
+        "(median heuristic over the training frames' standardized pose features).",
+        "",
+        "## Stabilization (paper Sec. 3.1, Fig. 4)",
+        "",
+        f"{st.phases} random phase(s) per trial, {st.frames} frames under default control, windows of "
+        f"{st.window} frames labelled by the trial of lowest MMD^2. Diagonal mass: the share of windows "
+        "labelled with their own initial trial (mean over trials); near-diagonal: within one trial in "
+        "speed order.",
+        "",
+    ]
+    rows = [["real trials (reference)", _f(ref_diag), _f(ref_near)]]
+    rows += [
+        [r.variant, _f(r.scalars()["diagonal_mass"]), _f(r.scalars()["near_diagonal_mass"])] for r in results
+    ]
+    lines += _table(["model", "diagonal mass", "near-diagonal mass"], rows)
+    lines += ["", "![stabilization heatmaps](fig4_stabilization.png)", ""]
+    lines += [
+        "## Transition (paper Sec. 3.2, Fig. 6)",
+        "",
+        f"{tr.samples} samples: K = {tr.before} frames under target control by p, C = {tr.control} "
+        f"by q, then {tr.after} frames of default control; every frame labelled by the lowest MMD^2 "
+        f"over the {tr.label_window} frames ending at it. Samples not labelled p at the switch are dropped.",
+        "",
+    ]
+    rows = []
+    for r in results:
+        s = r.scalars()
+        rows.append(
+            [
+                r.variant,
+                f"{int(s['transition_kept'])} / {int(s['transition_dropped'])}",
+                _f(s["frames_to_half_r_q"], 0),
+                _f(s["final_r_q"]),
+                _f(s["area_r_q"]),
+            ]
+        )
+    lines += _table(
+        ["model", "kept / dropped", "frames to r_q = 0.5", "r_q at the end", "mean r_q after switch"], rows
+    )
+    lines += ["", "![transition curves](fig6_transition.png)", ""]
+    lines += [
+        "## Motion quality (beyond the paper)",
+        "",
+        "Foot skating: share of low-foot frame pairs (< 5 cm) sliding faster than 0.5 m/s. "
+        "Jerk: mean |d^3 p/dt^3| of the joints. Bone error: largest relative bone-length deviation. "
+        "NPSS against the imitated (initial) trial. GP variance: mean along the stabilization paths "
+        "(eq. 4; PCA has none). Speed error: relative error of the forward speed over the last "
+        "second of a transition against the target trial's speed.",
+        "",
+    ]
+    rows = [
+        [
+            "real trials",
+            _f(reference["foot_skating"]),
+            _f(reference["jerk"], 1),
+            _f(reference["bone_error"], 6),
+            "0",
+            "-",
+            "-",
+            "-",
+        ]
+    ]
+    for r in results:
+        rows.append(
+            [
+                r.variant,
+                _f(r.foot_skating),
+                _f(r.jerk, 1),
+                _f(r.bone_error, 6),
+                _f(r.npss),
+                _f(r.variance, 4),
+                _f(r.speed_error),
+                _f(r.val_loss, 4),
+            ]
+        )
+    lines += _table(
+        [
+            "model",
+            "foot skating",
+            "jerk (m/s^3)",
+            "bone error",
+            "NPSS",
+            "GP variance",
+            "speed error",
+            "val loss",
+        ],
+        rows,
+    )
+    figs = out / "figures"
+    if (figs / "fig3_stabilization.png").exists():
+        lines += [
+            "",
+            "## Syntheses of the full DYN (Fig. 3, Fig. 5)",
+            "",
+            "![Fig. 3](figures/fig3_stabilization.png)",
+            "",
+            "![Fig. 5](figures/fig5_transition.png)",
+        ]
+    lines += ["", "## How this was made", "", "Wall time per stage:", ""]
+    lines += _table(["stage", "seconds"], [[k, f"{v:.1f}"] for k, v in timings.items()])
+    prov = provenance()
+    lines += [
+        "",
+        f"Manifold: {prof.gplvm.as_dict()}",
+        "",
+        f"Training: {prof.train.as_dict()}",
+        "",
+        f"Versions: {prov['versions']}",
+        "",
+        "Data hashes (sha256):",
+        "",
+    ]
+    lines += [f"- `{k}`: `{v}`" for k, v in sorted(frames.hashes.items())]
+    with atomic_open(out / "report.md") as fh:
+        fh.write("\n".join(lines) + "\n")
+    atomic_write_json(
+        out / "results.json",
+        {
+            "profile": prof.name,
+            "variants": {r.variant: r.scalars() for r in results},
+            "reference": {**reference, "diagonal_mass": ref_diag, "near_diagonal_mass": ref_near},
+            "stabilization_ratios": {
+                r.variant: np.round(r.stabilization.ratios, 4).tolist() for r in results
+            },
+            "transition_curves": {
+                r.variant: {
+                    "r_p": r.transition.r_p.round(4).tolist(),
+                    "r_q": r.transition.r_q.round(4).tolist(),
+                }
+                for r in results
+            },
+            "timings_s": dict(timings),
+            "provenance": prov,
+        },
+    )
+    return out / "report.md"

@@ -1,0 +1,234 @@
+"""``motionmanifold reproduce``: the paper's experiments from one command.
+
+Stages: fit the manifold; train the three variants (full, no-attention, no-gplvm); for each, the
+stabilization and transition experiments and the motion-quality measures; the figures; and
+``REPORT/report.md``. A stage whose output is already in REPORT (made with the same options) is
+not redone, so an interrupted reproduction continues where it stopped; a finished report is not
+overwritten without ``force``.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..control.figures import FigureOptions, make_figures
+from ..control.synthesis import SynthesisContext
+from ..dynamics.config import VARIANTS, NetworkConfig, TrainConfig
+from ..dynamics.run import TrainOptions, dynamics_dir, load_trained, train_run
+from ..dynamics.train import CHECKPOINT, MODEL, EpochLog
+from ..errors import MotionManifoldError
+from ..features.frames import PoseFrames
+from ..fileio import atomic_write_json
+from ..manifold.gplvm import GPLVMConfig
+from ..manifold.io import load_manifold
+from ..manifold.run import MANIFOLD_FILE, FitOptions, fit_run
+from ..provenance import provenance
+from .experiments import (
+    Stabilization,
+    StabilizationConfig,
+    Transition,
+    TransitionConfig,
+    TrialLabeller,
+    stabilization,
+    transition,
+)
+from .metrics import forward_speed, motion_quality, npss
+from .report import VariantResult, write_report
+
+REPORT = "report.md"
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str
+    gplvm: GPLVMConfig
+    train: TrainConfig
+    stabilization: StabilizationConfig
+    transition: TransitionConfig
+    figures: FigureOptions
+
+
+def profile(name: str, seed: int = 0, device: str = "cpu") -> Profile:
+    """``paper``: the paper's schedule and experiment sizes; ``quick``: the same pipeline in a few
+    minutes (a shorter fit, 3 epochs, fewer and shorter syntheses)."""
+    if name == "paper":
+        return Profile(
+            "paper",
+            GPLVMConfig(seed=seed, device=device),
+            TrainConfig(seed=seed, device=device),
+            StabilizationConfig(seed=seed),
+            TransitionConfig(seed=seed),
+            FigureOptions(),
+        )
+    if name == "quick":
+        return Profile(
+            "quick",
+            GPLVMConfig(seed=seed, device=device, max_iters=30, warm_start_iters=100),
+            TrainConfig(seed=seed, device=device, epochs=3),
+            StabilizationConfig(seed=seed, phases=1, frames=400),
+            TransitionConfig(seed=seed, samples=60, after=100),
+            FigureOptions(overview_frames=300, transition_frames=300),
+        )
+    raise MotionManifoldError(f"--profile must be paper or quick, got {name!r}")
+
+
+@dataclass(frozen=True)
+class ReproduceOptions:
+    out: Path
+    data: Path | None = None
+    profile: str = "quick"
+    seed: int = 0
+    device: str = "cpu"
+    force: bool = False
+    variants: tuple[str, ...] = VARIANTS
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+
+
+Stage = Callable[[str], None]
+
+
+def reproduce(
+    opts: ReproduceOptions,
+    stage: Stage | None = None,
+    on_epoch: Callable[[str, int, int], None] | None = None,
+) -> Path:
+    say = stage or (lambda _: None)
+    prof = profile(opts.profile, opts.seed, opts.device)
+    out = opts.out
+    if (out / REPORT).exists():
+        if not opts.force:
+            raise MotionManifoldError(f"{out} holds a finished report; pass --force to make it again")
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plan = {
+        "profile": prof.name,
+        "seed": opts.seed,
+        "gplvm": prof.gplvm.as_dict(),
+        "train": prof.train.as_dict(),
+    }
+    plan_file = out / "reproduce.json"
+    if plan_file.exists() and json.loads(plan_file.read_text()).get("plan") != json.loads(
+        json.dumps(plan, default=str)
+    ):
+        raise MotionManifoldError(
+            f"{out} holds a reproduction with other options; pass --force or another -o"
+        )
+    atomic_write_json(plan_file, {"plan": plan, "provenance": provenance()})
+    timings: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    if not (out / MANIFOLD_FILE).exists():
+        say("fit the manifold")
+        fit_run(FitOptions(out=out, data=opts.data, gplvm=prof.gplvm, force=True))
+    timings["fit"] = time.perf_counter() - t0
+    for v in opts.variants:
+        t0 = time.perf_counter()
+        folder = dynamics_dir(out, v)
+        if not (folder / MODEL).exists():
+            say(f"train {v} ({prof.train.epochs} epochs)")
+            train_run(
+                TrainOptions(
+                    run=out,
+                    network=replace(opts.network, variant=v),
+                    train=prof.train,
+                    resume=(folder / CHECKPOINT).exists(),
+                ),
+                progress=_epoch_reporter(on_epoch, v, prof.train.epochs),
+            )
+        timings[f"train {v}"] = time.perf_counter() - t0
+
+    manifold = load_manifold(out / MANIFOLD_FILE, device=opts.device)
+    frames = manifold.frames
+    labeller = TrialLabeller(frames.Y, frames.bounds, opts.device)
+    results: list[VariantResult] = []
+    for v in opts.variants:
+        t0 = time.perf_counter()
+        say(f"evaluate {v}")
+        ctx, result = evaluate_variant(out, v, labeller, prof.stabilization, prof.transition, opts.device)
+        results.append(result)
+        timings[f"evaluate {v}"] = time.perf_counter() - t0
+        if v == "full":
+            t0 = time.perf_counter()
+            say("figures 3 and 5")
+            make_figures(ctx, out / "figures", prof.figures)
+            timings["figures 3 and 5"] = time.perf_counter() - t0
+    say("write the report")
+    reference = _reference(frames)
+    path = write_report(out, prof, results, reference, labeller.sigma, timings, manifold)
+    return path
+
+
+def evaluate_variant(
+    run: Path,
+    variant: str,
+    labeller: TrialLabeller,
+    stab_cfg: StabilizationConfig,
+    trans_cfg: TransitionConfig,
+    device: str = "cpu",
+) -> tuple[SynthesisContext, VariantResult]:
+    """Both experiments and the quality measures for the trained ``variant`` of RUN."""
+    trained = load_trained(run, variant, device)
+    ctx = SynthesisContext(trained.model, trained.latent)
+    stab = stabilization(ctx, labeller, stab_cfg)
+    trans = transition(ctx, labeller, trans_cfg)
+    return ctx, _variant_result(variant, ctx, stab, trans, trained.log[-1].val_loss)
+
+
+def _epoch_reporter(
+    on_epoch: Callable[[str, int, int], None] | None, variant: str, epochs: int
+) -> Callable[[EpochLog], None] | None:
+    if on_epoch is None:
+        return None
+    report = on_epoch
+    return lambda e: report(variant, e.epoch, epochs)
+
+
+def _variant_result(
+    v: str, ctx: SynthesisContext, stab: Stabilization, trans: Transition, val_loss: float
+) -> VariantResult:
+    f = ctx.latent.frames
+    quality = []
+    n_scores = []
+    for i, b in enumerate(stab.initial):
+        m = f.decode(stab.poses[i])
+        quality.append(motion_quality(m))
+        lo, hi = f.bounds[b], f.bounds[b + 1]
+        n = min(hi - lo, stab.poses.shape[1])
+        n_scores.append(npss(f.Y[lo : lo + n], stab.poses[i, :n]))
+    speed_err = []
+    for i, (_, q) in enumerate(trans.pairs):
+        m = f.decode(trans.poses[i])
+        speed_err.append(abs(forward_speed(m, last=60) - f.speeds[q]) / f.speeds[q])
+    with np.errstate(all="ignore"):
+        return VariantResult(
+            variant=v,
+            stabilization=stab,
+            transition=trans,
+            foot_skating=float(np.nanmean([q.foot_skating for q in quality])),
+            jerk=float(np.nanmean([q.jerk for q in quality])),
+            bone_error=float(np.max([q.bone_error for q in quality])),
+            npss=float(np.nanmean(n_scores)),
+            variance=float(
+                np.mean(ctx.latent.decoder.decode_variance(torch.as_tensor(stab.latents)).cpu().numpy())
+            ),
+            speed_error=float(np.mean(speed_err)) if speed_err else float("nan"),
+            val_loss=val_loss,
+        )
+
+
+def _reference(frames: PoseFrames) -> dict[str, float]:
+    """The motion-quality measures of the real trials, the row every variant is read against."""
+    q = [motion_quality(frames.decode_trial(n)) for n in frames.names]
+    return {
+        "foot_skating": float(np.nanmean([x.foot_skating for x in q])),
+        "jerk": float(np.nanmean([x.jerk for x in q])),
+        "bone_error": float(np.max([x.bone_error for x in q])),
+    }

@@ -1,0 +1,27 @@
+"""A run folder with a quick manifold and a quickly trained tiny DYN, shared by the control tests."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from motionmanifold.dynamics.config import NetworkConfig, TrainConfig
+from motionmanifold.dynamics.run import TrainedDynamics, TrainOptions, load_trained, train_run
+from motionmanifold.manifold.io import Manifold, save_manifold
+
+TINY = NetworkConfig(hidden=16, embed=16, mlp_hidden=16, n_control=4)
+
+
+@pytest.fixture(scope="session")
+def trained_run(manifold: Manifold, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run = tmp_path_factory.mktemp("run")
+    save_manifold(manifold, run / "manifold.npz")
+    cfg = TrainConfig(epochs=2, window=8, batch_size=16, lr=3e-3, input_noise=1.0)
+    train_run(TrainOptions(run=run, network=TINY, train=cfg))
+    return run
+
+
+@pytest.fixture(scope="session")
+def trained(trained_run: Path) -> TrainedDynamics:
+    return load_trained(trained_run)

@@ -1,0 +1,111 @@
+"""``motionmanifold synthesize`` and ``figures`` end to end on a quickly trained run: BVH checked by
+the independent reader, GIF, JSON, figures, and one-line errors for bad requests and bad runs."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from bvh_reference import read_independent
+from motionmanifold.dynamics.run import dynamics_dir
+from motionmanifold.dynamics.train import CHECKPOINT, MODEL
+from motionmanifold.manifold.io import load_manifold
+
+
+def cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "motionmanifold", *args], capture_output=True, text=True, timeout=300
+    )
+
+
+def test_synthesize_writes_bvh_gif_and_json(trained_run: Path, tmp_path: Path) -> None:
+    bvh, gif, js = tmp_path / "out.bvh", tmp_path / "out.gif", tmp_path / "out.json"
+    r = cli(
+        "synthesize", str(trained_run), "--start", "07_04@0.3", "--frames", "120",
+        "--control", "60:07_12+20", "-o", str(bvh), "--gif", str(gif), "--json", str(js),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "120 frames" in r.stdout and "off the manifold" in r.stdout
+    parsed, positions, _ = read_independent(bvh)
+    assert parsed.frames.shape[0] == 120 and parsed.frame_time == pytest.approx(1 / 60)
+    record = json.loads(js.read_text())
+    root = np.array(record["root_positions"])
+    assert root.shape == (120, 3)
+    np.testing.assert_allclose(positions["root"], root, atol=1e-4)
+    # the source skeleton: the independent FK keeps its bone lengths in every frame
+    sk = load_manifold(trained_run / "manifold.npz").frames.skeleton
+    for j, p in enumerate(sk.parents):
+        if p >= 0:
+            length = np.linalg.norm(positions[sk.names[j]] - positions[sk.names[p]], axis=1)
+            np.testing.assert_allclose(length, np.linalg.norm(sk.offsets[j]), atol=1e-4)
+    assert record["control"][60:80] == ["07_12"] * 20 and set(record["control"][:60]) == {""}
+    assert len(record["latents"]) == 120 and len(record["variance"]) == 120
+    assert all(0 <= f < 120 for f in record["off_manifold_frames"])
+    assert record["summary"]["frames"] == 120 and "provenance" in record
+    with Image.open(gif) as im:
+        assert im.n_frames == 60  # 60 Hz -> 30 fps
+
+
+def test_figures_command(trained_run: Path, tmp_path: Path) -> None:
+    r = cli("figures", str(trained_run), "-o", str(tmp_path / "figs"))
+    assert r.returncode == 0, r.stderr
+    for name in ("fig3_stabilization.png", "fig5_transition.png"):
+        with Image.open(tmp_path / "figs" / name) as im:
+            assert im.size[0] > 800
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--start", "07_99@0.3"], "no trial '07_99'"),
+        (["--start", "07_04@1.5"], r"\[0, 1\)"),
+        (["--start", "07_04@0.1", "--control", "10:07_12+20", "--control", "20:07_04+5"], "overlap"),
+        (["--start", "07_04@0.1", "--control", "90:07_12+20"], "past the end"),
+        (["--start", "07_04@0.1", "--control", "10:07_12"], "FRAME:TARGET\\+COUNT"),
+        (["--start", "1,2"], "needs 3 values"),
+        (["--start", "07_04@0.1", "--frames", "1"], "--frames"),
+        (["--start", "07_04@0.1", "--variant", "no-attention"], "no trained model"),
+    ],
+)
+def test_bad_requests_are_one_line_errors(
+    trained_run: Path, tmp_path: Path, args: list[str], message: str
+) -> None:
+    r = cli("synthesize", str(trained_run), "--frames", "100", *args, "-o", str(tmp_path / "x.bvh"))
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert re.search(message, r.stderr), r.stderr
+    assert not (tmp_path / "x.bvh").exists()
+
+
+def test_bad_runs_are_one_line_errors(trained_run: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    shutil.copytree(trained_run, run)
+    folder = dynamics_dir(run, "full")
+
+    def synth() -> subprocess.CompletedProcess[str]:
+        return cli(
+            "synthesize", str(run), "--start", "07_04@0.1", "--frames", "50", "-o", str(tmp_path / "y.bvh")
+        )
+
+    payload = torch.load(folder / MODEL, weights_only=True)
+    torch.save({**payload, "format": "motionmanifold.dynamics/0"}, folder / MODEL)
+    r = synth()
+    assert r.returncode == 2 and "of this version" in r.stderr and "Traceback" not in r.stderr
+    torch.save({**payload, "latent_hash": "0" * 64}, folder / MODEL)
+    r = synth()
+    assert r.returncode == 2 and "another manifold" in r.stderr
+    (folder / MODEL).unlink()
+    (folder / CHECKPOINT).write_bytes(b"half a checkpoint")
+    r = synth()
+    assert r.returncode == 2 and "unfinished" in r.stderr and "--resume" in r.stderr
+    r = cli("synthesize", str(tmp_path / "nothing"), "--start", "07_04", "-o", str(tmp_path / "z.bvh"))
+    assert r.returncode == 2 and "manifold.npz" in r.stderr

@@ -1,0 +1,74 @@
+"""The quick reproduction end to end on a slice of the real data (3 trials): the report, its figures
+and its numbers."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from PIL import Image
+
+
+@pytest.fixture(scope="module")
+def small_data(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("slice")
+    for name in ("07.asf", "07_04.amc", "07_08.amc", "07_12.amc"):
+        (d / name).symlink_to(data_dir / name)
+    return d
+
+
+def test_quick_reproduction(small_data: Path, tmp_path: Path) -> None:
+    out = tmp_path / "report"
+    cmd = [
+        sys.executable,
+        "-m",
+        "motionmanifold",
+        "reproduce",
+        str(small_data),
+        "-o",
+        str(out),
+        "--profile",
+        "quick",
+    ]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-2000:]
+    for stage in (
+        "fit the manifold",
+        "train full",
+        "train no-gplvm",
+        "evaluate no-attention",
+        "write the report",
+    ):
+        assert stage in r.stderr
+    text = (out / "report.md").read_text()
+    for heading in ("## Stabilization", "## Transition", "## Motion quality", "## How this was made"):
+        assert heading in text
+    for fig in (
+        "fig4_stabilization.png",
+        "fig6_transition.png",
+        "figures/fig3_stabilization.png",
+        "figures/fig5_transition.png",
+    ):
+        assert f"({fig})" in text
+        with Image.open(out / fig) as im:
+            assert im.size[0] > 600
+    res = json.loads((out / "results.json").read_text())
+    assert set(res["variants"]) == {"full", "no-attention", "no-gplvm"}
+    for v, s in res["variants"].items():
+        assert 0.0 <= s["diagonal_mass"] <= s["near_diagonal_mass"] <= 1.0, v
+        assert s["transition_kept"] + s["transition_dropped"] == 60
+        if s["transition_kept"]:
+            assert 0.0 <= s["final_r_q"] <= 1.0 and 0.0 <= s["area_r_q"] <= 1.0
+        assert 0.0 <= s["foot_skating"] <= 1.0 and s["jerk"] > 0 and s["bone_error"] < 1e-6
+        assert math.isfinite(s["npss"]) and s["npss"] >= 0 and math.isfinite(s["val_loss"])
+        for row in res["stabilization_ratios"][v]:
+            assert sum(row) == pytest.approx(1.0, abs=1e-3)
+    assert res["variants"]["no-gplvm"]["gp_variance"] == 0.0  # PCA has no confidence
+    assert 0.0 <= res["reference"]["diagonal_mass"] <= 1.0
+    # a finished report is not overwritten without --force
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 2 and "--force" in again.stderr

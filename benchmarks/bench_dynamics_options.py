@@ -7,7 +7,9 @@ RUN and prints the best validation latent and pose terms, next to the "stay put"
 X_{t+1} = X_t, whose latent term any useful dynamics must beat. Then it synthesizes ``--frames``
 frames under default control from the start of every trial's held-out part and reports how long
 the 12 characters keep walking (median frames before freezing or leaving the manifold), the latent
-speed at the end relative to the data's, and the mean GP variance along the paths.
+speed at the end relative to the data's, the mean GP variance along the paths, and how far the
+forward speed of the last 300 frames is from the start trial's (mean relative error: default control
+should keep the character's own speed).
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=600)
     ap.add_argument("--latent", choices=["gplvm", "pca"], default="gplvm", help="pca: the no-gplvm latents")
     ap.add_argument("--only", default="", help="comma-separated option rows to run, e.g. 0,4")
+    ap.add_argument("--seed", type=int, default=0, help="seed of every row")
     args = ap.parse_args()
     latent = LatentSpace.from_manifold(load_manifold(args.run / "manifold.npz"), args.latent)
     b = latent.frames.bounds
@@ -48,27 +51,28 @@ def main() -> None:
     )
     cuts = [hi - round(0.2 * (hi - lo)) for lo, hi in pairwise(b)]
     base_net = NetworkConfig(variant="no-gplvm" if args.latent == "pca" else "full")
-    base_cfg = TrainConfig(epochs=args.epochs)  # the project's defaults (input noise 1)
-    paper = replace(base_cfg, input_noise=0.0)  # the paper's training
+    base_cfg = TrainConfig(epochs=args.epochs)  # the paper's schedule, the project's defaults
     options = [
-        ("paper: delta head, lr 1e-4", base_net, paper),
-        ("state head, lr 1e-4", replace(base_net, predict_delta=False), paper),
-        ("delta head, lr 1e-3", base_net, replace(paper, lr=1e-3)),
-        ("delta head, lr 1e-4, rollout 10", base_net, replace(paper, rollout=10)),
-        ("delta head, lr 1e-4, noise 0.5", base_net, replace(paper, input_noise=0.5)),
-        ("default: delta head, noise 1", base_net, base_cfg),
-        ("delta head, lr 1e-4, noise 2", base_net, replace(paper, input_noise=2.0)),
-        ("delta head, noise 1, rollout 10", base_net, replace(base_cfg, rollout=10)),
-        ("default, widths 64", replace(base_net, hidden=64, embed=64, mlp_hidden=64), base_cfg),
-        ("default, n = 5", replace(base_net, n_control=5), base_cfg),
-        ("default, n = 20", replace(base_net, n_control=20), base_cfg),
-        ("default, state head", replace(base_net, predict_delta=False), base_cfg),
+        ("default: delta head, lr 1e-4", base_net, base_cfg),
+        ("state head", replace(base_net, predict_delta=False), base_cfg),
+        ("lr 1e-3", base_net, replace(base_cfg, lr=1e-3)),
+        ("rollout 10", base_net, replace(base_cfg, rollout=10)),
+        ("input noise 0.5", base_net, replace(base_cfg, input_noise=0.5)),
+        ("input noise 1", base_net, replace(base_cfg, input_noise=1.0)),
+        ("input noise 2", base_net, replace(base_cfg, input_noise=2.0)),
+        ("input noise 1, rollout 10", base_net, replace(base_cfg, input_noise=1.0, rollout=10)),
+        ("widths 64", replace(base_net, hidden=64, embed=64, mlp_hidden=64), base_cfg),
+        ("n = 5", replace(base_net, n_control=5), base_cfg),
+        ("n = 20", replace(base_net, n_control=20), base_cfg),
+        ("seed 1", base_net, replace(base_cfg, seed=1)),
     ]
     if args.only:
         options = [options[int(i)] for i in args.only.split(",")]
+    options = [(name, net, replace(cfg, seed=cfg.seed + args.seed)) for name, net, cfg in options]
     print(
         f"{'options':<34} {'best val latent':>15} {'(epoch)':>7} {'val pose':>9} "
-        f"{'train latent':>12} {'s/epoch':>8} {'walks (frames)':>14} {'end speed':>9} {'variance':>8}"
+        f"{'train latent':>12} {'s/epoch':>8} {'walks (frames)':>14} {'end speed':>9} {'variance':>8} "
+        f"{'speed err':>9}"
     )
     for name, net, cfg in options:
         with tempfile.TemporaryDirectory() as tmp:
@@ -77,13 +81,17 @@ def main() -> None:
             sec = (time.perf_counter() - t0) / len(log)
         best = min(log, key=lambda e: e.val_latent)
         hist = torch.stack([torch.as_tensor(latent.X[c - net.n_control : c]) for c in cuts])
-        st = stability(
-            autoregress(model, latent.decoder, hist, args.frames), latent.decoder, data_step, max_var
-        )
+        path = autoregress(model, latent.decoder, hist, args.frames)
+        st = stability(path, latent.decoder, data_step, max_var)
+        with torch.no_grad():
+            poses = latent.decoder.decode_mean(path.double()).cpu().numpy()
+        # forward speed over the last 300 frames against the start trial's own speed
+        tail = [latent.frames.decode(p[-300:]).mean_forward_speed() for p in poses]
+        speed_err = float(np.mean([abs(v - s) / s for v, s in zip(tail, latent.frames.speeds, strict=True)]))
         print(
             f"{name:<34} {best.val_latent:>15.4f} {best.epoch:>7d} {best.val_pose:>9.3f} "
             f"{log[-1].train_latent:>12.4f} {sec:>8.2f} {int(np.median(st.stable_frames)):>14d} "
-            f"{float(np.median(st.step_ratio)):>9.2f} {float(st.variance.mean()):>8.3f}"
+            f"{float(np.median(st.step_ratio)):>9.2f} {float(st.variance.mean()):>8.3f} {speed_err:>9.2f}"
         )
 
 

@@ -100,9 +100,13 @@ def test_target_control_follows_the_aligned_target_track(
     assert all(s.numel() == 0 for s in seen[:4] + seen[10:])  # default control around it
 
 
-def test_ten_thousand_frames_stay_finite(ctx: SynthesisContext) -> None:
+def test_ten_thousand_frames_stay_finite_and_leaving_the_manifold_is_reported(ctx: SynthesisContext) -> None:
     s = synthesize(ctx, [Start(trial="07_04", phase=0.0)], [[]], SynthesisConfig(frames=10_000))
     assert np.all(np.isfinite(s.latents)) and np.all(np.isfinite(s.poses))
-    extent = np.ptp(ctx.latent.X, axis=0).max()
-    assert np.abs(s.latents).max() < 10 * extent  # no explosion
     assert s.off_manifold.shape == (1, 10_000) and 0 <= s.stable_frames[0] <= 10_000
+    # the flag is the GP variance against half the prior's: far from every training latent it is set
+    d = np.linalg.norm(s.latents[0][:, None, :] - ctx.latent.X[None, ::10, :], axis=-1).min(axis=1)
+    ls = float(np.exp(ctx.latent.decoder.log_lengthscales.detach().numpy()).max())  # type: ignore[attr-defined]
+    far = d > 4 * ls
+    assert np.all(s.off_manifold[0][far])
+    assert not s.off_manifold[0][0]  # the start is a training frame

@@ -210,3 +210,25 @@ def test_temporal_prior_gradient_and_scale_freedom() -> None:
     torch.testing.assert_close(grad, Xg.grad)
     # shrinking the latent space does not lower it
     assert temporal_prior(0.1 * X, links, 3.0)[0] == pytest.approx(value)
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_fused_decoder_gradient_equals_autograd(dtype: torch.dtype) -> None:
+    torch.manual_seed(0)
+    X, Y = torch.randn(40, 3, dtype=D64), torch.randn(40, 6, dtype=D64)
+    p = RBFParams(
+        torch.tensor(0.3, dtype=D64), torch.tensor([0.1, -0.2, 0.4], dtype=D64), torch.tensor(-3.0, dtype=D64)
+    )
+    dec = GPDecoder.from_training(X, Y, p, columns=np.array([0, 1, 3, 4, 5, 6]), out_dim=7).to(dtype)
+    x = torch.randn(2, 5, 3, dtype=dtype, requires_grad=True)
+    w = torch.randn(2, 5, 7, dtype=dtype)
+    out = dec.decode_mean(x)  # the fused path: x requires grad, the GP does not
+    (gx,) = torch.autograd.grad((out * w).sum(), x)
+    # the reference: autograd through the kernel, made to take that path by a parameter needing grad
+    ls = dec.log_lengthscales.clone().requires_grad_(True)
+    k = rbf(x.reshape(-1, 3), dec.Z, RBFParams(dec.log_variance, ls, dec.log_noise))
+    ref = (k @ dec._W_full + dec._bias).reshape(2, 5, 7)  # type: ignore[operator]
+    (gref,) = torch.autograd.grad((ref * w).sum(), x)
+    tol = 1e-10 if dtype == torch.float64 else 1e-4
+    torch.testing.assert_close(out, ref, atol=tol, rtol=tol)
+    torch.testing.assert_close(gx, gref, atol=tol, rtol=tol)

@@ -19,15 +19,18 @@ import torch
 
 from ..dynamics.latent import PoseDecoder
 from ..dynamics.network import DYN
+from ..dynamics.train import training_decoder
 from ..errors import MotionManifoldError
 
 
 @dataclass(frozen=True, eq=False)
 class ControlContext:
-    """Control states X^c (B, n, d) and their Theta embeddings (B, n, E)."""
+    """Control states X^c (B, n, d), their Theta embeddings (B, n, E) and Psi's input projections
+    of those (B, n, 2, 3H/2)."""
 
     states: torch.Tensor
     embedded: torch.Tensor
+    projected: torch.Tensor
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,9 +41,22 @@ class Frame:
     pose: torch.Tensor
 
 
+# from this many characters on, Psi runs on cached input projections (fewer flops, more small ops)
+CACHED_PSI_BATCH = 32
+
+
 class Controller:
-    def __init__(self, model: DYN, decoder: PoseDecoder, history: torch.Tensor, reset_every: int = 0) -> None:
-        """``history``: the n most recent latent states (B, n, d) of B characters, or (n, d) of one."""
+    def __init__(
+        self,
+        model: DYN,
+        decoder: PoseDecoder,
+        history: torch.Tensor,
+        reset_every: int = 0,
+        precision: str = "float64",
+    ) -> None:
+        """``history``: the n most recent latent states (B, n, d) of B characters, or (n, d) of one.
+        ``precision``: of the decoder F; "float32" decodes with a float32 copy of it (faster,
+        poses within ~0.002 standardized units of float64's)."""
         if history.ndim == 2:
             history = history.unsqueeze(0)
         n = model.cfg.n_control
@@ -52,8 +68,11 @@ class Controller:
             raise MotionManifoldError("history holds NaN or infinite latent states")
         if reset_every < 0:
             raise MotionManifoldError(f"reset_every must be >= 0, got {reset_every}")
+        if precision not in ("float32", "float64"):
+            raise MotionManifoldError(f"precision must be float32 or float64, got {precision!r}")
         self.model = model.eval()
-        self.decoder = decoder
+        self.decoder = training_decoder(decoder, precision)
+        self.precision = precision
         self.reset_every = reset_every
         self.device = next(model.parameters()).device
         with torch.inference_mode():
@@ -61,6 +80,7 @@ class Controller:
             poses = self.decode(states)
             self._states = states
             self._embedded = model.theta(states, poses)
+            self._projected = model.psi_inputs(self._embedded)
         self.x = states[:, -1]
         self.pose = poses[:, -1]
         self._h: torch.Tensor | None = None
@@ -71,7 +91,8 @@ class Controller:
         return int(self._states.shape[0])
 
     def decode(self, x: torch.Tensor) -> torch.Tensor:
-        return self.decoder.decode_mean(x.double()).to(torch.float32)
+        dtype = torch.float64 if self.precision == "float64" else torch.float32
+        return self.decoder.decode_mean(x.to(dtype)).to(torch.float32)
 
     def embed(self, states: torch.Tensor) -> ControlContext:
         """A control context from latent states (B, n, d), (n, d) (shared by all) or (d,) (repeated)."""
@@ -84,25 +105,29 @@ class Controller:
         if s.shape[1:] != (n, self._states.shape[-1]) or s.shape[0] != self.batch:
             raise MotionManifoldError(f"control states must be (B, {n}, d), got {tuple(states.shape)}")
         with torch.inference_mode():
-            return ControlContext(s, self.model.theta(s, self.decode(s)))
+            e = self.model.theta(s, self.decode(s))
+            return ControlContext(s, e, self.model.psi_inputs(e))
 
     def own_context(self) -> ControlContext:
         """Default control: the character's own n most recent states."""
-        return ControlContext(self._states, self._embedded)
+        return ControlContext(self._states, self._embedded, self._projected)
 
     def step(self, target: ControlContext | None = None, mask: torch.Tensor | None = None) -> Frame:
         """One frame for every character. With ``mask`` (B,) bool, only the masked characters take
         ``target``; the others stay under default control."""
         m = self.model
         with torch.inference_mode():
-            e_c = self._embedded
+            e_c, p_c = self._embedded, self._projected
             if target is not None:
-                e_c = (
-                    target.embedded
-                    if mask is None
-                    else torch.where(mask[:, None, None], target.embedded, e_c)
-                )
-            keys = m.control_keys(e_c)
+                if mask is None:
+                    e_c, p_c = target.embedded, target.projected
+                else:
+                    e_c = torch.where(mask[:, None, None], target.embedded, e_c)
+                    p_c = torch.where(mask[:, None, None, None], target.projected, p_c)
+            if self.batch >= CACHED_PSI_BATCH:
+                keys = m.control_keys_from_inputs(p_c)
+            else:
+                keys = m.control_keys(e_c)
             if self._h is None or (self.reset_every and self.steps % self.reset_every == 0):
                 self._h = m.initial_state(keys)
             # Theta of the current state is the newest entry of the own history
@@ -112,6 +137,7 @@ class Controller:
             e = m.theta(x, pose)
             self._states = torch.cat([self._states[:, 1:], x[:, None]], dim=1)
             self._embedded = torch.cat([self._embedded[:, 1:], e[:, None]], dim=1)
+            self._projected = torch.cat([self._projected[:, 1:], m.psi_inputs(e)[:, None]], dim=1)
         self.x, self.pose = x, pose
         self.steps += 1
         return Frame(x, pose)

@@ -73,6 +73,7 @@ class SynthesisContext:
         self.X = tables.X
         with torch.inference_mode():
             self.embedded = model.theta(tables.X, tables.FX_in)
+            self.projected = model.psi_inputs(self.embedded)
             far = torch.full((1, latent.dim), 1e3, dtype=torch.float64, device=self.device)
             self.prior_variance = float(latent.decoder.decode_variance(far)[0])
         b = latent.frames.bounds
@@ -154,15 +155,16 @@ def synthesize(
                     rows[b] = ctx.phases.advance(tk, int(rows[b]), n)
                 idx[b] = history_index(f.bounds[tk], int(rows[b]), n)
             it = torch.as_tensor(idx, device=ctx.device)
-            states, embedded = ctx.X[it], ctx.embedded[it]
+            states, embedded, projected = ctx.X[it], ctx.embedded[it], ctx.projected[it]
             for b in use_point:
                 key = (b, int(seg_of[b, k]))
                 if key not in points:
                     p = plans[b][seg_of[b, k]].point or ()
                     one = controller.embed(torch.as_tensor(p, dtype=torch.float32))
-                    points[key] = ControlContext(one.states[b], one.embedded[b])
-                states[b], embedded[b] = points[key].states, points[key].embedded
-            target = ControlContext(states, embedded)
+                    points[key] = ControlContext(one.states[b], one.embedded[b], one.projected[b])
+                pk = points[key]
+                states[b], embedded[b], projected[b] = pk.states, pk.embedded, pk.projected
+            target = ControlContext(states, embedded, projected)
             if len(active) < B:
                 on = np.zeros(B, dtype=bool)
                 on[active] = True

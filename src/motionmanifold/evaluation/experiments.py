@@ -36,6 +36,7 @@ class StabilizationConfig:
     frames: int = 1000
     window: int = 40
     seed: int = 0
+    reset_every: int = SynthesisConfig.reset_every
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,7 @@ class TransitionConfig:
     after: int = 180  # frames of default control after the target control
     label_window: int = 10
     seed: int = 0
+    reset_every: int = SynthesisConfig.reset_every
 
     @property
     def frames(self) -> int:
@@ -149,7 +151,9 @@ def stabilization(
         Start(trial=name, phase=float(rng.uniform(0, 1))) for name in f.names for _ in range(cfg.phases)
     ]
     initial = np.repeat(np.arange(len(f.names)), cfg.phases)
-    s = synthesize(ctx, starts, [[] for _ in starts], SynthesisConfig(frames=cfg.frames))
+    s = synthesize(
+        ctx, starts, [[] for _ in starts], SynthesisConfig(frames=cfg.frames, reset_every=cfg.reset_every)
+    )
     n = cfg.frames // cfg.window
     windows = s.poses[:, : n * cfg.window].reshape(len(starts) * n, cfg.window, -1)
     labels = labeller.label(windows)
@@ -179,7 +183,7 @@ def transition(
         ]
         for a, b in zip(p, q, strict=True)
     ]
-    s = synthesize(ctx, starts, plans, SynthesisConfig(frames=cfg.frames))
+    s = synthesize(ctx, starts, plans, SynthesisConfig(frames=cfg.frames, reset_every=cfg.reset_every))
     L = cfg.label_window
     T = cfg.frames
     labels = np.full((cfg.samples, T), -1, dtype=np.int64)

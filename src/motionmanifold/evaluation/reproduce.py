@@ -13,7 +13,7 @@ import json
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -125,19 +125,25 @@ def reproduce(
     timings: dict[str, float] = {}
 
     t0 = time.perf_counter()
-    if not (out / MANIFOLD_FILE).exists():
+    if (out / MANIFOLD_FILE).exists():
+        _check_made_with(out / "config.json", "gplvm", prof.gplvm.as_dict(), ignore=("device",))
+    else:
         say("fit the manifold")
         fit_run(FitOptions(out=out, data=opts.data, gplvm=prof.gplvm, force=True))
     timings["fit"] = time.perf_counter() - t0
     for v in opts.variants:
         t0 = time.perf_counter()
         folder = dynamics_dir(out, v)
-        if not (folder / MODEL).exists():
+        net = replace(opts.network, variant=v)
+        if (folder / MODEL).exists():
+            _check_made_with(folder / "config.json", "train", prof.train.as_dict(), ignore=("device",))
+            _check_made_with(folder / "config.json", "network", asdict(net))
+        else:
             say(f"train {v} ({prof.train.epochs} epochs)")
             train_run(
                 TrainOptions(
                     run=out,
-                    network=replace(opts.network, variant=v),
+                    network=net,
                     train=prof.train,
                     resume=(folder / CHECKPOINT).exists(),
                 ),
@@ -164,6 +170,24 @@ def reproduce(
     reference = _reference(frames)
     path = write_report(out, prof, results, reference, labeller.sigma, timings, manifold)
     return path
+
+
+def _check_made_with(
+    config: Path, key: str, expected: dict[str, object], ignore: tuple[str, ...] = ()
+) -> None:
+    """Refuse to reuse a stage made with other options than this reproduction's."""
+    try:
+        found = json.loads(config.read_text()).get(key)
+    except (OSError, ValueError):
+        found = None
+    want = json.loads(json.dumps(expected, default=str))
+    if isinstance(found, dict):
+        found = {k: v for k, v in found.items() if k not in ignore}
+        want = {k: v for k, v in want.items() if k not in ignore}
+    if found != want:
+        raise MotionManifoldError(
+            f"{config.parent}: made with other {key} options than this profile; pass --force or another -o"
+        )
 
 
 def evaluate_variant(

@@ -127,7 +127,18 @@ class GPDecoder(nn.Module):
             bias[self.columns] = 0.0
             self._W_full, self._bias = W_full, bias
         assert self._bias is not None
-        k = rbf(x.to(self.Z.dtype), self.Z, self.params)
+        x = x.to(self.Z.dtype)
+        p = self.params
+        if (
+            torch.is_grad_enabled()
+            and x.requires_grad
+            and not any(t.requires_grad for t in (self.Z, p.log_variance, p.log_lengthscales))
+        ):
+            # gradient wrt x only (the fitted GP is fixed): one fused backward (see _KernelMean)
+            flat = x.reshape(-1, x.shape[-1])
+            out = _KernelMean.apply(flat, self.Z, p.lengthscales, p.variance, self._W_full, self._bias)  # type: ignore[no-untyped-call]
+            return out.reshape(*x.shape[:-1], -1)  # type: ignore[no-any-return]
+        k = rbf(x, self.Z, p)
         return torch.addmm(self._bias, k.reshape(-1, k.shape[-1]), self._W_full).reshape(*k.shape[:-1], -1)
 
     def decode_variance(self, x: torch.Tensor, include_noise: bool = False) -> torch.Tensor:
@@ -139,3 +150,37 @@ class GPDecoder(nn.Module):
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.decode_mean(x), self.decode_variance(x)
+
+
+class _KernelMean(torch.autograd.Function):
+    """mean(x) = bias + k(x, Z) W for x (M, d), differentiable in x only.
+
+    d mean / d x_i = sum_j k_ij (z_j - x_i) / l^2 W_j, so the backward is G = (dL/dmean W^T) * k and
+    dL/dx = (G Z - rowsum(G) x) / l^2: two matmuls over the (M, N) kernel instead of autograd's
+    chain of elementwise passes through the squared distances.
+    """
+
+    @staticmethod
+    def forward(
+        ctx: torch.autograd.function.FunctionCtx,
+        x: torch.Tensor,
+        Z: torch.Tensor,
+        lengthscales: torch.Tensor,
+        variance: torch.Tensor,
+        W: torch.Tensor,
+        bias: torch.Tensor,
+    ) -> torch.Tensor:
+        with torch.no_grad():
+            k = rbf(x, Z, RBFParams(variance.log(), lengthscales.log(), variance.new_zeros(())))
+        ctx.save_for_backward(x, Z, lengthscales, W, k)
+        return torch.addmm(bias, k, W)
+
+    @staticmethod
+    def backward(
+        ctx: torch.autograd.function.FunctionCtx, grad: torch.Tensor
+    ) -> tuple[torch.Tensor | None, ...]:
+        x, Z, lengthscales, W, k = ctx.saved_tensors  # type: ignore[attr-defined]
+        G = (grad @ W.T).mul_(k)
+        inv = lengthscales.pow(-2)
+        gx = (G @ Z - G.sum(dim=1, keepdim=True) * x) * inv
+        return gx, None, None, None, None, None

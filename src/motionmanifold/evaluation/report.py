@@ -71,6 +71,7 @@ def write_report(
     sigma: float,
     timings: Mapping[str, float],
     manifold: Manifold,
+    reused: Sequence[str] = (),
 ) -> Path:
     frames = manifold.frames
     names = frames.names
@@ -191,6 +192,8 @@ def write_report(
         ]
     lines += ["", "## How this was made", "", "Wall time per stage:", ""]
     lines += _table(["stage", "seconds"], [[k, f"{v:.1f}"] for k, v in timings.items()])
+    if reused:
+        lines += ["", f"Reused from an earlier run in this folder (same options): {', '.join(reused)}."]
     prov = provenance()
     lines += [
         "",

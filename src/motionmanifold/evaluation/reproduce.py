@@ -122,15 +122,17 @@ def reproduce(
             f"{out} holds a reproduction with other options; pass --force or another -o"
         )
     atomic_write_json(plan_file, {"plan": plan, "provenance": provenance()})
-    timings: dict[str, float] = {}
+    timings: dict[str, float] = {}  # stages that ran; reused ones are listed apart
+    reused: list[str] = []
 
     t0 = time.perf_counter()
     if (out / MANIFOLD_FILE).exists():
         _check_made_with(out / "config.json", "gplvm", prof.gplvm.as_dict(), ignore=("device",))
+        reused.append("fit")
     else:
         say("fit the manifold")
         fit_run(FitOptions(out=out, data=opts.data, gplvm=prof.gplvm, force=True))
-    timings["fit"] = time.perf_counter() - t0
+        timings["fit"] = time.perf_counter() - t0
     for v in opts.variants:
         t0 = time.perf_counter()
         folder = dynamics_dir(out, v)
@@ -138,6 +140,7 @@ def reproduce(
         if (folder / MODEL).exists():
             _check_made_with(folder / "config.json", "train", prof.train.as_dict(), ignore=("device",))
             _check_made_with(folder / "config.json", "network", asdict(net))
+            reused.append(f"train {v}")
         else:
             say(f"train {v} ({prof.train.epochs} epochs)")
             train_run(
@@ -149,7 +152,7 @@ def reproduce(
                 ),
                 progress=_epoch_reporter(on_epoch, v, prof.train.epochs),
             )
-        timings[f"train {v}"] = time.perf_counter() - t0
+            timings[f"train {v}"] = time.perf_counter() - t0
 
     manifold = load_manifold(out / MANIFOLD_FILE, device=opts.device)
     frames = manifold.frames
@@ -168,7 +171,7 @@ def reproduce(
             timings["figures 3 and 5"] = time.perf_counter() - t0
     say("write the report")
     reference = _reference(frames)
-    path = write_report(out, prof, results, reference, labeller.sigma, timings, manifold)
+    path = write_report(out, prof, results, reference, labeller.sigma, timings, manifold, reused)
     return path
 
 

@@ -186,6 +186,7 @@ def test_sparse_fit_runs_and_learns() -> None:
 def test_back_constraint_maps_equal_poses_to_equal_latents() -> None:
     Y = toy(60, 5)
     Y = np.concatenate([Y, Y[[5, 17]]])  # two poses seen twice, at other times
+    # the smoothness prior ties each frame to its neighbours in time, which differ for the repeats
     fit = fit_gplvm(Y, GPLVMConfig(latent_dim=2, max_iters=30, back_constraint_basis=40))
     np.testing.assert_allclose(fit.X[60], fit.X[5], atol=1e-10)
     np.testing.assert_allclose(fit.X[61], fit.X[17], atol=1e-10)

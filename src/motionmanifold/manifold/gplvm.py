@@ -296,6 +296,11 @@ def fit_gplvm(
     if cfg.inducing is not None:
         rng = np.random.default_rng(cfg.seed)
         Z0 = X0[np.sort(rng.choice(n, size=cfg.inducing, replace=False))]
+    basis = None
+    if cfg.back_constraint_basis > 0:
+        m = min(cfg.back_constraint_basis, n)
+        rows = np.unique(np.linspace(0, n - 1, m).round().astype(np.int64))  # evenly over the frames
+        basis = back_constraint_basis(Yt, rows, cfg.back_constraint_scale)
     X_np, Z_np, theta, final, jit = _optimize(
         Yt,
         X0,
@@ -309,6 +314,7 @@ def fit_gplvm(
         progress,
         _links(np.arange(n), bounds_list, device),
         cfg.temporal_smoothness,
+        basis,
     )
     seconds = time.perf_counter() - start
     th = torch.as_tensor(theta, dtype=DTYPE, device=device)

@@ -19,7 +19,9 @@ def plot_heatmaps(matrices: Mapping[str, Array], names: Sequence[str], path: str
     speed order), side by side on one colour scale."""
     plt = pyplot()
     k = len(matrices)
-    fig, axes = plt.subplots(1, k, figsize=(4.6 * k, 4.4), dpi=110, squeeze=False)
+    fig, axes = plt.subplots(
+        1, k, figsize=(4.8 * k, 4.4), dpi=110, squeeze=False, gridspec_kw={"wspace": 0.5}
+    )
     im = None
     for ax, (label, r) in zip(axes[0], matrices.items(), strict=True):
         im = ax.imshow(r, cmap="viridis", vmin=0.0, vmax=1.0)

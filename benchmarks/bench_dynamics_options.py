@@ -82,7 +82,9 @@ def main() -> None:
         best = min(log, key=lambda e: e.val_latent)
         hist = torch.stack([torch.as_tensor(latent.X[c - net.n_control : c]) for c in cuts])
         path = autoregress(model, latent.decoder, hist, args.frames)
-        st = stability(path, latent.decoder, data_step, max_var)
+        with torch.no_grad():
+            variance = latent.decoder.decode_variance(path.double()).cpu().numpy()
+        st = stability(path, variance, data_step, max_var)
         with torch.no_grad():
             poses = latent.decoder.decode_mean(path.double()).cpu().numpy()
         # forward speed over the last 300 frames against the start trial's own speed

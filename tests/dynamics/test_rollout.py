@@ -41,11 +41,15 @@ def test_stability_flags_frozen_and_off_manifold_paths() -> None:
     frozen[100:] = frozen[100]
     away = walking.clone()
     away[200:] = 5.0  # far from every training point: high variance
-    st = stability(torch.stack([walking, frozen, away]), dec, data_step=0.05, max_variance=0.5)
+    paths = torch.stack([walking, frozen, away])
+    st = stability(paths, dec.decode_variance(paths).numpy(), data_step=0.05, max_variance=0.5)
     assert st.stable_frames[0] == 300
     assert 40 <= st.stable_frames[1] <= 100  # the first 60-frame stretch that is mostly still
     assert st.stable_frames[2] == 200
     assert st.step_ratio[0] > 0.9 and st.step_ratio[1] == 0.0
     assert st.variance[2] > st.variance[0]
     lin = LinearDecoder(torch.eye(2, 3, dtype=D64).numpy(), torch.zeros(3, dtype=D64).numpy())
-    assert stability(walking[None], lin, 0.05, 0.5).stable_frames[0] == 300
+    assert (
+        stability(walking[None], lin.decode_variance(walking[None]).numpy(), 0.05, 0.5).stable_frames[0]
+        == 300
+    )

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from itertools import pairwise
 
 import numpy as np
 import torch
@@ -20,6 +19,7 @@ from ..dynamics.data import FrameTables, history_index
 from ..dynamics.latent import LatentSpace
 from ..dynamics.network import DYN
 from ..dynamics.rollout import stability
+from ..dynamics.train import median_step
 from ..errors import MotionManifoldError
 from ..mocap.motion import Motion
 from .controller import ControlContext, Controller
@@ -76,11 +76,7 @@ class SynthesisContext:
             self.projected = model.psi_inputs(self.embedded)
             far = torch.full((1, latent.dim), 1e3, dtype=torch.float64, device=self.device)
             self.prior_variance = float(latent.decoder.decode_variance(far)[0])
-        b = latent.frames.bounds
-        steps = np.concatenate(
-            [np.linalg.norm(np.diff(latent.X[lo:hi], axis=0), axis=1) for lo, hi in pairwise(b)]
-        )
-        self.data_step = float(np.median(steps))
+        self.data_step = median_step(latent)
 
     @property
     def n(self) -> int:
@@ -179,18 +175,10 @@ def synthesize(
     y = torch.stack(poses, dim=1).double().cpu().numpy()
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
         raise MotionManifoldError("synthesis produced non-finite states (the network diverged)")
-    off = (
-        variance > config.off_manifold * ctx.prior_variance
-        if ctx.prior_variance > 0
-        else np.zeros_like(variance, dtype=bool)
-    )
-    st = stability(
-        path,
-        ctx.latent.decoder,
-        ctx.data_step,
-        config.off_manifold * ctx.prior_variance if ctx.prior_variance > 0 else np.inf,
-    )
-    return Synthesis(x, y, variance, off, control.astype(str), st.stable_frames)
+    # a decoder without confidence (PCA) has variance 0 everywhere: nothing is off the manifold
+    limit = config.off_manifold * ctx.prior_variance if ctx.prior_variance > 0 else np.inf
+    st = stability(path, variance, ctx.data_step, limit)
+    return Synthesis(x, y, variance, variance > limit, control.astype(str), st.stable_frames)
 
 
 def to_motion(ctx: SynthesisContext, synthesis: Synthesis, b: int = 0, name: str = "synthesis") -> Motion:

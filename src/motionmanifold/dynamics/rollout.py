@@ -43,7 +43,7 @@ class Stability:
 
 def stability(
     path: torch.Tensor,
-    decoder: PoseDecoder,
+    variance: NDArray[np.float64],
     data_step: float,
     max_variance: float,
     window: int = 60,
@@ -51,11 +51,11 @@ def stability(
 ) -> Stability:
     """A character counts as failed from the first ``window``-frame stretch whose mean latent step is
     below ``frozen_ratio`` of the data's median step (frozen), or the first frame whose GP variance
-    exceeds ``max_variance`` (off the manifold)."""
+    (``variance`` (B, T), e.g. ``decoder.decode_variance(path)``) exceeds ``max_variance`` (off the
+    manifold)."""
     p = path.double()
     steps = (p[:, 1:] - p[:, :-1]).norm(dim=-1).cpu().numpy()
-    with torch.no_grad():
-        var = decoder.decode_variance(p).cpu().numpy()
+    var = np.asarray(variance, dtype=np.float64)
     n_chars, n = var.shape
     stable = np.full(n_chars, n, dtype=np.int64)
     for c in range(n_chars):

@@ -22,9 +22,9 @@ from torch.profiler import ProfilerActivity, profile
 
 from motionmanifold.dynamics.config import NetworkConfig, TrainConfig
 from motionmanifold.dynamics.data import FrameTables, make_windows
-from motionmanifold.dynamics.latent import LatentSpace
+from motionmanifold.dynamics.latent import LatentSpace, decoder_in
 from motionmanifold.dynamics.network import DYN
-from motionmanifold.dynamics.train import median_step, train, training_decoder, window_loss
+from motionmanifold.dynamics.train import median_step, train, window_loss
 from motionmanifold.manifold.io import load_manifold
 
 
@@ -61,7 +61,7 @@ def main() -> None:
     opt = torch.optim.Adam(model.parameters(), lr=1e-4)
     inp, ctl = windows.inputs[:32], windows.controls[:32]
 
-    decoder = training_decoder(latent.decoder, base.decoder_precision)
+    decoder = decoder_in(latent.decoder, base.decoder_precision)
     noise = base.input_noise * median_step(latent)
 
     def step() -> None:

@@ -17,9 +17,8 @@ from dataclasses import dataclass
 
 import torch
 
-from ..dynamics.latent import PoseDecoder
+from ..dynamics.latent import PoseDecoder, decoder_in
 from ..dynamics.network import DYN
-from ..dynamics.train import training_decoder
 from ..errors import MotionManifoldError
 
 
@@ -71,8 +70,7 @@ class Controller:
         if precision not in ("float32", "float64"):
             raise MotionManifoldError(f"precision must be float32 or float64, got {precision!r}")
         self.model = model.eval()
-        self.decoder = training_decoder(decoder, precision)
-        self.precision = precision
+        self.decoder = decoder_in(decoder, precision)
         self.reset_every = reset_every
         self.device = next(model.parameters()).device
         with torch.inference_mode():
@@ -91,8 +89,8 @@ class Controller:
         return int(self._states.shape[0])
 
     def decode(self, x: torch.Tensor) -> torch.Tensor:
-        dtype = torch.float64 if self.precision == "float64" else torch.float32
-        return self.decoder.decode_mean(x.to(dtype)).to(torch.float32)
+        # the decoder computes in its own precision (it casts x), the network in float32
+        return self.decoder.decode_mean(x).to(torch.float32)
 
     def embed(self, states: torch.Tensor) -> ControlContext:
         """A control context from latent states (B, n, d), (n, d) (shared by all) or (d,) (repeated)."""
@@ -107,10 +105,6 @@ class Controller:
         with torch.inference_mode():
             e = self.model.theta(s, self.decode(s))
             return ControlContext(s, e, self.model.psi_inputs(e))
-
-    def own_context(self) -> ControlContext:
-        """Default control: the character's own n most recent states."""
-        return ControlContext(self._states, self._embedded, self._projected)
 
     def step(self, target: ControlContext | None = None, mask: torch.Tensor | None = None) -> Frame:
         """One frame for every character. With ``mask`` (B,) bool, only the masked characters take

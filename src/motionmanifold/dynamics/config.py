@@ -51,9 +51,7 @@ class TrainConfig:
     # step back onto the path. Off by default: on the smoothed manifold it did not lengthen stable
     # synthesis (benchmarks/bench_dynamics_options.py)
     input_noise: float = 0.0
-    decoder_precision: str = (
-        "float32"  # of the decoder copy the loss runs through (see train.training_decoder)
-    )
+    decoder_precision: str = "float32"  # of the decoder copy the loss runs through (see latent.decoder_in)
     seed: int = 0
     device: str = "cpu"
 

@@ -4,6 +4,7 @@ PCA of the same dimension with its linear decoder (so the comparison isolates th
 from __future__ import annotations
 
 import hashlib
+from copy import deepcopy
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -24,6 +25,17 @@ class PoseDecoder(Protocol):
     def decode_mean(self, x: torch.Tensor) -> torch.Tensor: ...
 
     def decode_variance(self, x: torch.Tensor, include_noise: bool = False) -> torch.Tensor: ...
+
+
+def decoder_in(decoder: PoseDecoder, precision: str) -> PoseDecoder:
+    """The decoder itself ("float64") or a float32 copy of it ("float32"). The GP is fitted and
+    stored in float64; the float32 copy decodes the training latents within 0.002 standardized units
+    of it (Y has std 0.5). Training's loss runs through it by default (float64 throughput is a
+    fraction of float32's, on GPUs most of all); synthesis may choose it for speed."""
+    if precision == "float64" or not isinstance(decoder, nn.Module):
+        return decoder
+    copy: PoseDecoder = deepcopy(decoder).float()
+    return copy
 
 
 class LinearDecoder(nn.Module):

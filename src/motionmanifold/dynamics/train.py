@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from copy import deepcopy
 from dataclasses import asdict, dataclass
 from itertools import pairwise
 from pathlib import Path
@@ -23,7 +22,7 @@ from ..errors import MotionManifoldError
 from ..fileio import atomic_path
 from .config import NetworkConfig, TrainConfig
 from .data import FrameTables, Windows, make_windows
-from .latent import LatentSpace, PoseDecoder
+from .latent import LatentSpace, PoseDecoder, decoder_in
 from .network import DYN
 
 CHECKPOINT = "checkpoint.pt"
@@ -93,17 +92,6 @@ def _rollout(
         cx = torch.cat([cx[:, 1:], x.unsqueeze(1)], dim=1)
         cy = torch.cat([cy[:, 1:], y.unsqueeze(1)], dim=1)
     return torch.stack(preds, dim=1)
-
-
-def training_decoder(decoder: PoseDecoder, precision: str) -> PoseDecoder:
-    """The decoder the loss back-propagates through: a float32 copy by default. The GP itself is
-    fitted and stored in float64; its float32 copy decodes the training latents within 0.002
-    standardized units of it (Y has std 0.5) and makes an epoch about 17% faster on CPU (more on GPUs,
-    whose float64 throughput is a fraction of float32's)."""
-    if precision == "float64" or not isinstance(decoder, torch.nn.Module):
-        return decoder
-    copy: PoseDecoder = deepcopy(decoder).float()
-    return copy
 
 
 def median_step(latent: LatentSpace) -> float:
@@ -212,7 +200,7 @@ def train(
         state.optimizer.load_state_dict(ck["optimizer"])  # type: ignore[arg-type]
         state.scheduler.load_state_dict(ck["scheduler"])  # type: ignore[arg-type]
         state.log = [EpochLog(**e) for e in ck["log"]]  # type: ignore[attr-defined]
-    decoder = training_decoder(latent.decoder, cfg.decoder_precision)
+    decoder = decoder_in(latent.decoder, cfg.decoder_precision)
     noise = cfg.input_noise * median_step(latent)
     for epoch in range(len(state.log) + 1, cfg.epochs + 1):
         t0 = time.perf_counter()

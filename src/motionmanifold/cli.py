@@ -348,15 +348,12 @@ def reproduce(
     opts = ReproduceOptions(
         out=output, data=_data_dir(data, data_opt), profile=profile, seed=seed, device=device, force=force
     )
-    start = [0.0]
+    import time
+
+    t0 = time.perf_counter()
 
     def stage(name: str) -> None:
-        import time
-
-        now = time.perf_counter()
-        if not start[0]:
-            start[0] = now
-        typer.echo(f"[{now - start[0]:7.1f} s] {name}", err=True)
+        typer.echo(f"[{time.perf_counter() - t0:7.1f} s] {name}", err=True)
 
     def epoch(variant: str, e: int, total: int) -> None:
         if e == total or e % max(1, total // 10) == 0:

@@ -187,9 +187,12 @@ def transition(
     L = cfg.label_window
     T = cfg.frames
     labels = np.full((cfg.samples, T), -1, dtype=np.int64)
-    for i in range(cfg.samples):
-        w = sliding_windows(torch.as_tensor(s.poses[i]), L)  # window j covers frames j .. j+L-1
-        labels[i, L - 1 :] = labeller.label(w)
+    # several samples per MMD call: each call scores the trials against themselves once
+    chunk = 16
+    for i in range(0, cfg.samples, chunk):
+        part = torch.as_tensor(s.poses[i : i + chunk])
+        w = torch.cat([sliding_windows(p, L) for p in part])  # window j covers frames j .. j+L-1
+        labels[i : i + chunk, L - 1 :] = labeller.label(w).reshape(len(part), T - L + 1)
     keep = labels[:, switch - 1] == p  # the label of the last frame before the switch
     lab, pk, qk = labels[keep], p[keep], q[keep]
     valid = lab >= 0

@@ -151,3 +151,14 @@ def test_features_back_to_bvh(dataset60: MocapDataset, tmp_path: Path) -> None:
     again = read_bvh(tmp_path / "07_05.bvh")
     assert again.skeleton.names == m.skeleton.names and again.fps == pytest.approx(60.0)
     assert np.abs(again.joint_positions() - m.joint_positions()).max() < MM
+
+
+def test_a_group_with_zero_weight_stays_finite() -> None:
+    # a joint with a dof and no child has lever arm 0: its group weight is 0
+    rng = np.random.default_rng(0)
+    feats = rng.normal(size=(50, 8))
+    stats = FeatureStats.fit(feats, [slice(0, 2), slice(2, 8)], [1.0, 0.0])
+    assert bool(np.isfinite(stats.std).all())
+    y = stats.standardize(feats)
+    assert bool(np.isfinite(y).all())
+    np.testing.assert_allclose(stats.unstandardize(y), feats, atol=1e-12)

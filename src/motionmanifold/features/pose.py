@@ -38,6 +38,10 @@ HEIGHT, FORWARD, LATERAL, YAW_RATE = range(4)
 ROOT_TILT = slice(4, 10)
 JOINTS_START = 10
 STD_FLOOR = 1e-6
+# Floor on a group's weight: a joint with a dof and no child (possible in BVH input) has lever arm
+# 0, and dividing its scale by 0 gave inf, then NaN poses on the way back. At the floor its
+# rotation counts 1% of the largest lever arm's: hardly at all, but it stays invertible.
+WEIGHT_FLOOR = 1e-2
 
 
 @dataclass(frozen=True)
@@ -139,8 +143,8 @@ class FeatureStats:
     """Per-channel mean and scale. The scale is shared within each group of
     :meth:`FeatureLayout.groups`: a 6D block keeps its geometry, and a near-constant component
     (the cosine of a small rotation) is not blown up to unit variance. Each group is scaled to mean
-    variance ``weight^2`` (see :meth:`FeatureLayout.group_weights`); a constant group gets scale 1
-    and so maps to 0."""
+    variance ``weight^2`` (see :meth:`FeatureLayout.group_weights`, floored at ``WEIGHT_FLOOR``); a
+    constant group gets scale 1 and so maps to 0."""
 
     mean: Array
     std: Array
@@ -157,7 +161,7 @@ class FeatureStats:
         for g, w in zip(groups, weights, strict=True):
             std[g] = np.sqrt(var[g].mean())
             if std[g][0] >= STD_FLOOR:
-                std[g] /= w
+                std[g] /= max(w, WEIGHT_FLOOR)
         return cls(f.mean(axis=0), np.where(std < STD_FLOOR, 1.0, std))
 
     def standardize(self, features: Array) -> Array:

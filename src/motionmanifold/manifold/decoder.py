@@ -1,17 +1,27 @@
 """The GP decoder F_GP: pose mean (paper eq. 3) and variance (eq. 4) at any latent points.
 
-Both the exact and the sparse model predict with the same two precomputed matrices:
+Both the exact and the sparse model predict the mean with one precomputed matrix W and the
+variance with one or two triangular factors, never with an explicit inverse:
 
-    mean(x*) = k(x*, Z) W                      (eq. 3; exact: Z = X, W = K^-1 Y)
-    var(x*)  = k(x*, x*) - k(x*, Z) B k(Z, x*)  (eq. 4; exact: B = K^-1)
+    mean(x*) = k(x*, Z) W                                        (eq. 3)
+    var(x*)  = s^2 - |L1^-1 k(Z, x*)|^2 [+ |L2^-1 L1^-1 k(Z, x*)|^2] (eq. 4)
 
-For the sparse (Titsias/DTC) model, Sigma = (K_mm + sigma^-2 K_mn K_nm)^-1, W = sigma^-2 Sigma K_mn Y
-and B = K_mm^-1 - Sigma. W, B and the factorisation are computed once, after fitting; the forward
-pass is a differentiable torch function of x*, so losses can back-propagate through it.
+Exact: Z = X, L1 = chol(K + sigma^2 I), W = K^-1 Y by ``cholesky_solve``. Sparse (Titsias/DTC):
+L1 = Lm = chol(K_mm + jitter I), L2 = LB = chol(I + A A^T) with A = Lm^-1 K_mn / sigma, and
+W = Lm^-T (I + A A^T)^-1 A Y / sigma, from the factors the bound itself uses
+(:func:`.linalg.sparse_factors`, with the jitter the fit's objective used). The explicit
+K_mm^-1 - Sigma this replaces is a difference of two ~1/jitter-sized matrices, and with a
+numerically singular K_mm it turned the mean into noise (reconstruction RMS 1e6 instead of 0.05).
+
+The variance is computed in float64 from float64 copies of its inputs even in a float32 copy of
+the decoder (``.float()`` leaves them alone): s^2 - |L1^-1 k|^2 cancels up to log10(s^2 / var)
+digits, which float32 does not have (4% error on the training latents). The forward pass is a
+differentiable torch function of x*, so losses can back-propagate through it.
 """
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 
 import numpy as np
@@ -20,8 +30,13 @@ from numpy.typing import NDArray
 from torch import nn
 
 from .kernels import RBFParams, rbf
-from .linalg import robust_cholesky
-from .settings import DEFAULT_JITTER, DTYPE, JitterSettings
+from .linalg import condition_number, robust_cholesky, sparse_factors
+from .settings import CONDITION_WARNING, DEFAULT_JITTER, DTYPE, NEGATIVE_VARIANCE_TOLERANCE, JitterSettings
+
+log = logging.getLogger(__name__)
+
+# the buffers decode_variance reads: they stay float64 when the module is cast (see _apply)
+_FLOAT64_BUFFERS = ("var_Z", "var_log_variance", "var_log_lengthscales", "var_log_noise", "L1", "L2")
 
 
 class GPDecoder(nn.Module):
@@ -29,31 +44,45 @@ class GPDecoder(nn.Module):
 
     Z: torch.Tensor
     W: torch.Tensor
-    B: torch.Tensor
     log_variance: torch.Tensor
     log_lengthscales: torch.Tensor
     log_noise: torch.Tensor
     columns: torch.Tensor
     out_mean: torch.Tensor
+    var_Z: torch.Tensor
+    var_log_variance: torch.Tensor
+    var_log_lengthscales: torch.Tensor
+    var_log_noise: torch.Tensor
+    L1: torch.Tensor
+    L2: torch.Tensor
 
     def __init__(
         self,
         Z: torch.Tensor,
         W: torch.Tensor,
-        B: torch.Tensor,
+        L1: torch.Tensor,
+        L2: torch.Tensor | None,
         params: RBFParams,
         columns: torch.Tensor,
         out_mean: torch.Tensor,
+        jitter: float = 0.0,
     ) -> None:
+        """``L1``, ``L2``: the lower factors of the variance (``L2`` None for the exact model);
+        ``jitter``: what L1's factorisation added to the diagonal."""
         super().__init__()
         self.register_buffer("Z", Z.detach().to(DTYPE))
         self.register_buffer("W", W.detach().to(DTYPE))
-        self.register_buffer("B", B.detach().to(DTYPE))
         self.register_buffer("log_variance", params.log_variance.detach().to(DTYPE))
         self.register_buffer("log_lengthscales", params.log_lengthscales.detach().to(DTYPE))
         self.register_buffer("log_noise", params.log_noise.detach().to(DTYPE))
         self.register_buffer("columns", columns.detach().to(torch.long))
         self.register_buffer("out_mean", out_mean.detach().to(DTYPE))
+        for name in ("Z", "log_variance", "log_lengthscales", "log_noise"):
+            self.register_buffer(f"var_{name}", getattr(self, name).clone())
+        self.register_buffer("L1", L1.detach().to(DTYPE))
+        empty = torch.zeros(0, 0, dtype=DTYPE, device=L1.device)
+        self.register_buffer("L2", empty if L2 is None else L2.detach().to(DTYPE))
+        self.jitter = jitter
         self._W_full: torch.Tensor | None = None
         self._bias: torch.Tensor | None = None
 
@@ -68,41 +97,46 @@ class GPDecoder(nn.Module):
         columns: NDArray[np.int64] | None = None,
         out_dim: int | None = None,
         out_mean: NDArray[np.float64] | None = None,
+        fit_jitter: float = 0.0,
     ) -> GPDecoder:
-        """Precompute W and B from the training latents X and poses Y (the fitted columns)."""
-        X = X.detach()
-        Y = Y.detach()
+        """Precompute W and the variance factors from the training latents X and poses Y (the
+        fitted columns). ``fit_jitter``: the jitter the fit's objective added to K (exact) or K_mm
+        (sparse) at its final point; the decoder factorises that same matrix (more jitter only if
+        it fails, and then says so)."""
+        X = X.detach().to(DTYPE)
+        Y = Y.detach().to(DTYPE)
         p = RBFParams(
             params.log_variance.detach(), params.log_lengthscales.detach(), params.log_noise.detach()
         )
-        eye = torch.eye
-        if Z is None:
-            K = rbf(X, X, p) + p.noise * eye(X.shape[0], dtype=X.dtype, device=X.device)
-            L = robust_cholesky(K, jitter).L
-            Kinv = torch.cholesky_inverse(L)
-            Zt, W, B = X, Kinv @ Y, Kinv
-        else:
-            Zt = Z.detach()
-            m = Zt.shape[0]
-            Kmm = rbf(Zt, Zt, p)
-            Lm = robust_cholesky(Kmm, jitter, what="inducing kernel").L
-            Kmn = rbf(Zt, X, p)
-            A = torch.linalg.solve_triangular(Lm, Kmn, upper=False) / p.noise.sqrt()
-            LB = robust_cholesky(eye(m, dtype=X.dtype, device=X.device) + A @ A.T, jitter).L
-            # Sigma = Lm^-T B^-1 Lm^-1
-            Lm_inv = torch.linalg.solve_triangular(Lm, eye(m, dtype=X.dtype, device=X.device), upper=False)
-            R = torch.linalg.solve_triangular(LB, Lm_inv, upper=False)
-            Sigma = R.T @ R
-            W = Sigma @ (Kmn @ Y) / p.noise
-            B = Lm_inv.T @ Lm_inv - Sigma
+        L2: torch.Tensor | None = None
+        with torch.no_grad():
+            if Z is None:
+                K = rbf(X, X, p)
+                K.diagonal().add_(p.noise)  # as the objective builds it, for the same bits
+                f = robust_cholesky(K, jitter, start=fit_jitter)
+                del K
+                Zt, W, L1, used = X, torch.cholesky_solve(Y, f.L), f.L, f.jitter
+            else:
+                Zt = Z.detach().to(DTYPE)
+                sf = sparse_factors(X, Zt, p, Y, jitter, start=fit_jitter, quiet=False)
+                W = torch.linalg.solve_triangular(sf.Lm.T, sf.beta, upper=True) / p.noise.sqrt()
+                Zt, L1, L2, used = Zt, sf.Lm, sf.LB, sf.jitter
+                _warn_if_ill_conditioned(Zt, p, used)
         d_out = Y.shape[1] if out_dim is None else out_dim
         cols = torch.arange(Y.shape[1]) if columns is None else torch.as_tensor(columns, dtype=torch.long)
         mean = torch.zeros(d_out, dtype=DTYPE) if out_mean is None else torch.as_tensor(out_mean, dtype=DTYPE)
-        return cls(Zt, W, B, p, cols, mean.to(X.device))
+        return cls(Zt, W, L1, L2, p, cols, mean.to(X.device), used)
 
     def _apply(self, fn: Callable[..., torch.Tensor], recurse: bool = True) -> GPDecoder:
         self._W_full = self._bias = None  # device or dtype changes: rebuild the cached matrices
-        return super()._apply(fn, recurse)  # type: ignore[no-untyped-call, no-any-return]
+        before = {name: self._buffers[name] for name in _FLOAT64_BUFFERS}
+        out: GPDecoder = super()._apply(fn, recurse)  # type: ignore[no-untyped-call]
+        for name, old in before.items():
+            new = self._buffers[name]
+            if old is not None and new is not None and new.dtype != old.dtype:
+                # follow the device, not the dtype: the variance is float64 (see the module doc)
+                self._buffers[name] = old.to(device=new.device)
+        return out
 
     @property
     def params(self) -> RBFParams:
@@ -141,12 +175,29 @@ class GPDecoder(nn.Module):
         k = rbf(x, self.Z, p)
         return torch.addmm(self._bias, k.reshape(-1, k.shape[-1]), self._W_full).reshape(*k.shape[:-1], -1)
 
+    @property
+    def is_sparse(self) -> bool:
+        return self.L2.numel() > 0
+
     def decode_variance(self, x: torch.Tensor, include_noise: bool = False) -> torch.Tensor:
-        """Predictive variance k(x, x) - K_x^T K^-1 K_x (eq. 4), one value per latent point; low
-        variance means high confidence that the decoded pose is plausible."""
-        k = rbf(x.to(self.Z.dtype), self.Z, self.params)
-        var = (self.log_variance.exp() - ((k @ self.B) * k).sum(-1)).clamp_min(0.0)
-        return var + self.log_noise.exp() if include_noise else var
+        """Predictive variance (eq. 4), one value per latent point, computed in float64 and
+        returned in the decoder's dtype; low variance means high confidence that the decoded pose
+        is plausible."""
+        p = RBFParams(self.var_log_variance, self.var_log_lengthscales, self.var_log_noise)
+        k = rbf(x.to(DTYPE), self.var_Z, p)
+        kt = k.reshape(-1, k.shape[-1]).T
+        t1 = torch.linalg.solve_triangular(self.L1, kt, upper=False)
+        var: torch.Tensor = p.variance - (t1 * t1).sum(0)
+        if self.is_sparse:
+            t2 = torch.linalg.solve_triangular(self.L2, t1, upper=False)
+            var = var + (t2 * t2).sum(0)
+        if var.numel() > 0:
+            _check_variance(float(var.detach().min()), float(p.variance))
+        # what is left below 0 is rounding (checked above): the variance is >= 0
+        var = var.clamp_min(0.0).reshape(k.shape[:-1])
+        if include_noise:
+            var = var + p.noise
+        return var.to(self.W.dtype)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.decode_mean(x), self.decode_variance(x)
@@ -184,3 +235,45 @@ class _KernelMean(torch.autograd.Function):
         inv = lengthscales.pow(-2)
         gx = (G @ Z - G.sum(dim=1, keepdim=True) * x) * inv
         return gx, None, None, None, None, None
+
+
+_warned: set[str] = set()
+
+
+def _warn_once(key: str, message: str, *args: object) -> None:
+    if key not in _warned:
+        _warned.add(key)
+        log.warning(message, *args)
+
+
+def _check_variance(lowest: float, variance: float) -> None:
+    """The computed variance is s^2 - q (+ r) with q <= s^2 exactly; below 0 by more than
+    rounding means a broken factorisation, not a confident prediction: say so, once."""
+    if lowest < -NEGATIVE_VARIANCE_TOLERANCE * variance:
+        _warn_once(
+            "negative variance",
+            "decoder variance came out at %.3g (signal variance %.3g): beyond rounding, the kernel "
+            "factorisation is inaccurate; variances are clamped at 0",
+            lowest,
+            variance,
+        )
+
+
+def _warn_if_ill_conditioned(Z: torch.Tensor, p: RBFParams, jitter: float) -> None:
+    """Warn when K_mm is nearly singular, with its condition number and the closest pair of
+    inducing points (in lengthscale units); once per decoder build (a fit builds one)."""
+    Kmm = rbf(Z, Z, p)
+    cond = condition_number(Kmm)
+    if cond > CONDITION_WARNING:
+        s = Z / p.lengthscales
+        dist = torch.cdist(s, s) + torch.diag(
+            torch.full((Z.shape[0],), float("inf"), dtype=Z.dtype, device=Z.device)
+        )
+        log.warning(
+            "inducing kernel matrix has condition number %.3g (> %.0e): the closest inducing points "
+            "are %.3g lengthscales apart; the decoder relies on jitter %.3g",
+            cond,
+            CONDITION_WARNING,
+            float(dist.min()),
+            jitter,
+        )

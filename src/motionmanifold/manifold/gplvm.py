@@ -6,13 +6,15 @@ Objective (minimised), for Y (N x D) under one shared kernel and a unit Gaussian
 
 with K = K_f(X, X) + sigma^2 I. The exact model uses the analytic gradient
 dL/dK = 1/2 (D K^-1 - alpha alpha^T), alpha = K^-1 Y, pushed through the RBF kernel by hand
-(one Cholesky and one inverse per evaluation). The sparse model (``inducing=M``) minimises the
+(one Cholesky per evaluation, and the explicit K^-1 that the trace term of dL/dK needs; alpha is a
+``cholesky_solve``). The sparse model (``inducing=M``) minimises the
 negative collapsed variational bound of Titsias (2009) with M inducing inputs Z, by autograd, in
 O(N M^2) time and O(N M) memory.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -27,10 +29,11 @@ from scipy.optimize import OptimizeResult, minimize
 from ..errors import MotionManifoldError
 from .decoder import GPDecoder
 from .kernels import RBFParams, rbf
-from .linalg import Factor, robust_cholesky
-from .settings import DEFAULT_JITTER, DTYPE, JitterSettings
+from .linalg import Factor, robust_cholesky, sparse_factors
+from .settings import DEFAULT_JITTER, DTYPE, DUPLICATE_INDUCING_DISTANCE, MIN_LATENT_SPREAD, JitterSettings
 
 LOG2PI = math.log(2.0 * math.pi)
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -126,13 +129,38 @@ def make_decoder(
     params: RBFParams,
     Z: torch.Tensor | None,
     jitter: JitterSettings = DEFAULT_JITTER,
+    fit_jitter: float = 0.0,
 ) -> GPDecoder:
-    """The decoder of a model fitted to the live columns of ``Y``, predicting all of its columns."""
+    """The decoder of a model fitted to the live columns of ``Y``, predicting all of its columns.
+    ``fit_jitter``: the jitter its objective's factorisation used at the final point (see
+    :meth:`GPDecoder.from_training`)."""
     live = live_columns(Y)
     Yt = torch.as_tensor(Y[:, live], dtype=DTYPE, device=X.device)
     return GPDecoder.from_training(
-        X, Yt, params, Z, jitter, columns=live, out_dim=Y.shape[1], out_mean=Y.mean(axis=0)
+        X,
+        Yt,
+        params,
+        Z,
+        jitter,
+        columns=live,
+        out_dim=Y.shape[1],
+        out_mean=Y.mean(axis=0),
+        fit_jitter=fit_jitter,
     )
+
+
+def drop_duplicate_inducing(Z: NDArray[np.float64], lengthscales: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Z without the rows that lie within ``DUPLICATE_INDUCING_DISTANCE`` lengthscales of an earlier
+    kept row: a duplicate leaves the bound as it is and only makes K_mm singular."""
+    s = Z / lengthscales
+    keep: list[int] = []
+    for i in range(len(s)):
+        if (
+            not keep
+            or float(np.sqrt(((s[keep] - s[i]) ** 2).sum(axis=1)).min()) >= DUPLICATE_INDUCING_DISTANCE
+        ):
+            keep.append(i)
+    return Z[keep]
 
 
 def _init_latent(Y: NDArray[np.float64], cfg: GPLVMConfig) -> NDArray[np.float64]:
@@ -155,10 +183,10 @@ def exact_objective_and_grad(
     Kf = rbf(X, X, params)
     K = Kf.clone()
     K.diagonal().add_(params.noise)
-    f: Factor = robust_cholesky(K, jitter)
+    f: Factor = robust_cholesky(K, jitter, quiet=True)  # the fit reports the jitter once
     del K
-    Kinv = torch.cholesky_inverse(f.L)
-    alpha = Kinv @ Y
+    alpha = torch.cholesky_solve(Y, f.L)
+    Kinv = torch.cholesky_inverse(f.L)  # dL/dK needs all of K^-1 (its trace term), not a solve
     value = D * torch.log(f.L.diagonal()).sum() + 0.5 * (Y * alpha).sum() + 0.5 * n * D * LOG2PI
     G = torch.addmm(Kinv, alpha, alpha.T, beta=float(D), alpha=-1.0).mul_(0.5)  # dL/dK
     del Kinv
@@ -185,29 +213,24 @@ def sparse_objective(
     latent_prior: bool = True,
     jitter: JitterSettings = DEFAULT_JITTER,
 ) -> tuple[torch.Tensor, float]:
-    """Negative Titsias collapsed bound (+ the prior on X), differentiable by autograd."""
+    """Negative Titsias collapsed bound (+ the prior on X), differentiable by autograd.
+
+    Its terms are sums of non-negative parts, not differences of large ones: the data term is
+    (|Y - A^T beta|^2 + |beta|^2) / sigma^2 (see :class:`.linalg.SparseFactors`) and the trace
+    term sum_n (s^2 - |Lm^-1 k_n|^2) / sigma^2, the Nyström residual of each frame, where
+    ``yy / noise - |c|^2`` and ``N s^2 / noise - |A|^2`` each cancel two ~4e10-sized terms at
+    100k frames. Returns the value and the jitter K_mm needed."""
     n, D = Y.shape
-    m = Z.shape[0]
     noise = params.noise
-    Kmm = rbf(Z, Z, params)
-    f = robust_cholesky(Kmm.detach(), jitter, what="inducing kernel")
-    Lm = torch.linalg.cholesky(Kmm + f.jitter * torch.eye(m, dtype=Z.dtype, device=Z.device))
-    Kmn = rbf(Z, X, params)
-    A = torch.linalg.solve_triangular(Lm, Kmn, upper=False) / noise.sqrt()
-    B = torch.eye(m, dtype=Z.dtype, device=Z.device) + A @ A.T
-    LB = torch.linalg.cholesky(B)
-    c = torch.linalg.solve_triangular(LB, A @ Y, upper=False) / noise.sqrt()
-    yy = (Y * Y).sum()
-    logdet = n * torch.log(noise) + 2.0 * torch.log(LB.diagonal()).sum()
-    neg_bound = (
-        0.5 * n * D * LOG2PI
-        + 0.5 * D * logdet
-        + 0.5 * (yy / noise - (c * c).sum())
-        + 0.5 * D * (n * params.variance / noise - (A * A).sum())
-    )
+    sf = sparse_factors(X, Z, params, Y, jitter)
+    resid = Y - sf.A.T @ sf.beta
+    data = ((resid * resid).sum() + (sf.beta * sf.beta).sum()) / noise
+    nystrom = (params.variance - noise * (sf.A * sf.A).sum(0)).sum() / noise
+    logdet = n * torch.log(noise) + 2.0 * torch.log(sf.LB.diagonal()).sum()
+    neg_bound = 0.5 * n * D * LOG2PI + 0.5 * D * logdet + 0.5 * data + 0.5 * D * nystrom
     if latent_prior:
         neg_bound = neg_bound + 0.5 * (X * X).sum() + 0.5 * X.numel() * LOG2PI
-    return neg_bound, f.jitter
+    return neg_bound, sf.jitter
 
 
 def temporal_prior(X: torch.Tensor, links: torch.Tensor, weight: float) -> tuple[float, torch.Tensor]:
@@ -215,18 +238,33 @@ def temporal_prior(X: torch.Tensor, links: torch.Tensor, weight: float) -> tuple
     over the ``links`` (N-1,) that join frames of the same trial and V = sum ||x_t - mean||^2.
     A plain random-walk prior w/2 S can be lowered by shrinking the whole latent space (the RBF
     lengthscales shrink with it at no cost to the likelihood); the ratio S / V cannot. Returns the
-    value and its gradient wrt X."""
+    value and its gradient wrt X.
+
+    V is floored at ``MIN_LATENT_SPREAD`` (collapsed latents), and the gradient's S / V^2 is
+    formed as (S / V) / V: V^2 underflows to 0 long before V does, and gave an infinite gradient."""
     n = X.shape[0]
     diff = (X[1:] - X[:-1]) * links[:, None]
     centred = X - X.mean(dim=0)
     S = (diff * diff).sum()
-    V = (centred * centred).sum().clamp_min(1e-300)
+    V_raw = (centred * centred).sum()
+    V = V_raw.clamp_min(MIN_LATENT_SPREAD)
     dS = torch.zeros_like(X)
     dS[1:] += 2.0 * diff
     dS[:-1] -= 2.0 * diff
     c = 0.5 * weight * n
-    grad = c * (dS / V - (S / V**2) * 2.0 * centred)
-    return float(c * S / V), grad
+    ratio = S / V
+    # below the floor V is a constant: its part of the gradient is 0 (the clamp's derivative)
+    dV = (ratio / V) * 2.0 * centred if bool(V_raw >= MIN_LATENT_SPREAD) else torch.zeros_like(X)
+    grad = c * (dS / V - dV)
+    return float(c * ratio), grad
+
+
+def temporal_prior_value(X: torch.Tensor, links: torch.Tensor, weight: float) -> torch.Tensor:
+    """:func:`temporal_prior`'s value as a torch expression, for autograd (the sparse model)."""
+    diff = (X[1:] - X[:-1]) * links[:, None]
+    centred = X - X.mean(dim=0)
+    V = (centred * centred).sum().clamp_min(MIN_LATENT_SPREAD)
+    return 0.5 * weight * X.shape[0] * ((diff * diff).sum() / V)
 
 
 def fit_gplvm(
@@ -319,6 +357,18 @@ def fit_gplvm(
     seconds = time.perf_counter() - start
     th = torch.as_tensor(theta, dtype=DTYPE, device=device)
     p = RBFParams(th[0].clone(), th[1 : 1 + d].clone(), th[1 + d].clone())
+    if Z_np is not None:
+        kept = drop_duplicate_inducing(Z_np, p.lengthscales.cpu().numpy())
+        if len(kept) < len(Z_np):
+            _log.warning(
+                "dropped %d of %d inducing points that duplicated others (closer than %.0e lengthscales)",
+                len(Z_np) - len(kept),
+                len(Z_np),
+                DUPLICATE_INDUCING_DISTANCE,
+            )
+        Z_np = kept
+    if max(jitter, jit) > 0.0:  # the objective is quiet about it, evaluation after evaluation
+        _log.warning("the fit's kernel matrices needed jitter up to %.3g on the diagonal", max(jitter, jit))
     Xt = torch.as_tensor(X_np, dtype=DTYPE, device=device)
     Zt = None if Z_np is None else torch.as_tensor(Z_np, dtype=DTYPE, device=device)
     return FittedGPLVM(
@@ -418,9 +468,7 @@ def _optimize(
             Z = t[n_lat : n_lat + n_z].reshape(-1, d)
             obj, jit = sparse_objective(X, Z, p, Yt, cfg.latent_prior, cfg.jitter)
             if smoothness > 0:
-                diff = (X[1:] - X[:-1]) * links[:, None]
-                centred = X - X.mean(dim=0)
-                obj = obj + 0.5 * smoothness * X.shape[0] * (diff * diff).sum() / (centred * centred).sum()
+                obj = obj + temporal_prior_value(X, links, smoothness)
             (grad,) = torch.autograd.grad(obj, t)
             value = float(obj.detach())
         if not math.isfinite(value):

@@ -66,6 +66,9 @@ def save_manifold(manifold: Manifold, path: str | Path) -> None:
         "config": m.config.as_dict(),
         "objective": m.objective,
         "jitter": m.jitter,
+        # what the decoder's factorisation added: a load factorises the same matrix, whatever
+        # rounding the loading machine's BLAS kernels do (absent in older files: 0, escalate if needed)
+        "decoder_jitter": m.decoder.jitter,
         "fit_seconds": m.fit_seconds,
         "history": [[h.iteration, h.objective, h.seconds, h.stage] for h in m.history],
         "data_hash": pose_hash(manifold.frames),
@@ -114,6 +117,7 @@ def load_manifold(path: str | Path, device: str = "cpu") -> Manifold:
         params,
         None if Z is None else torch.as_tensor(Z, dtype=DTYPE, device=dev),
         config.jitter,
+        fit_jitter=float(meta.get("decoder_jitter", 0.0)),
     )
     model = FittedGPLVM(
         config=config,

@@ -51,12 +51,19 @@ def scaled_sqdist(a: torch.Tensor, b: torch.Tensor, lengthscales: torch.Tensor) 
 
 
 def rbf(a: torch.Tensor, b: torch.Tensor, p: RBFParams) -> torch.Tensor:
-    """Cross-covariance k(a, b) without noise."""
-    if torch.is_grad_enabled() and any(t.requires_grad for t in (a, b, p.log_variance, p.log_lengthscales)):
-        return p.variance * torch.exp(-0.5 * scaled_sqdist(a, b, p.lengthscales))
-    # no autograd: the same values in place, without N x N temporaries (the exact fit's hot path)
+    """Cross-covariance k(a, b) without noise.
+
+    With and without autograd the same operations run in the same order, so both give the same
+    bits: the sparse bound (autograd) and the decoder built after the fit (no autograd) must see
+    the same K_mm, or a borderline Cholesky can need jitter in one and not in the other.
+    """
     a = a / p.lengthscales
     b = b / p.lengthscales
-    out = torch.mm(a, b.T) if a.dim() == 2 else a @ b.transpose(-1, -2)
+    cross = torch.mm(a, b.T) if a.dim() == 2 and b.dim() == 2 else a @ b.transpose(-1, -2)
+    if torch.is_grad_enabled() and any(t.requires_grad for t in (a, b, p.log_variance)):
+        d = ((cross * 2.0 - (a * a).sum(-1)[..., :, None]) - (b * b).sum(-1)[..., None, :]).clamp_max(0.0)
+        return (d * 0.5).exp() * p.variance
+    # no autograd: in place, without N x N temporaries (the exact fit's hot path)
+    out = cross
     out.mul_(2.0).sub_((a * a).sum(-1)[..., :, None]).sub_((b * b).sum(-1)[..., None, :]).clamp_max_(0.0)
     return out.mul_(0.5).exp_().mul_(p.variance)

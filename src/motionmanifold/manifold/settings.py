@@ -8,15 +8,39 @@ import torch
 
 DTYPE = torch.float64
 
+# Condition number of the inducing kernel K_mm above which a fit warns (once, with the number): past
+# it a float64 solve keeps fewer than 6 of its 16 digits, and the model leans on the jitter.
+CONDITION_WARNING = 1e10
+
+# Inducing points closer than this (in lengthscale units) are duplicates: their kernel rows agree to
+# 1 - d^2/2 > 1 - 5e-9, below the smallest jitter, so one of them adds nothing but ill-conditioning.
+# A fit drops them before it builds the decoder.
+DUPLICATE_INDUCING_DISTANCE = 1e-4
+
+# A decoder variance below -this * s^2 is more than rounding (s^2 - |L^-1 k|^2 loses about
+# N * 1e-16 * s^2): it is reported (once) before it is clamped at 0.
+NEGATIVE_VARIANCE_TOLERANCE = 1e-9
+
+# Floor on the latent spread V of the temporal prior S / V: below it the latents have collapsed to
+# a point and the ratio (and its gradient S / V^2) would overflow.
+MIN_LATENT_SPREAD = 1e-12
+
 
 @dataclass(frozen=True)
 class JitterSettings:
     """Cholesky jitter escalation: try no jitter, then ``initial * mean(diag)``, growing by
-    ``factor`` up to ``max_tries`` times, before giving up with a clear error."""
+    ``factor`` up to ``max_tries`` times, before giving up with a clear error.
+
+    A factorisation counts only if every pivot L_ii^2 is at least ``min_pivot * mean(diag)``: a
+    numerically singular matrix can factorise with pivots at rounding level (1e-16 relative),
+    whether it does depends on the BLAS kernel's rounding, and solves with such a factor are noise.
+    The floor is far above rounding and below ``initial``, so a jittered factor always passes it.
+    """
 
     initial: float = 1e-8
     factor: float = 10.0
     max_tries: int = 6
+    min_pivot: float = 1e-10
 
 
 DEFAULT_JITTER = JitterSettings()

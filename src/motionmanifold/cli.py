@@ -5,16 +5,24 @@ User errors print one line to stderr and exit with code 2.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import datetime
 import json
 import math
 import sys
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from .errors import MotionManifoldError
+
+if TYPE_CHECKING:
+    from .dynamics.train import EpochLog
+    from .manifold.gplvm import GPLVMConfig, IterationLog
 
 app = typer.Typer(
     add_completion=False,
@@ -28,6 +36,15 @@ DataArg = Annotated[
     typer.Argument(help="Folder of trials (.asf/.amc or .bvh); default: --data or $MOTIONMANIFOLD_DATA."),
 ]
 DataOpt = Annotated[Path | None, typer.Option("--data", help="Folder of trials (same as DATA).")]
+# the training recipe whose DYN to use (RUN/dynamics-VARIANT for "paper", -RECIPE otherwise)
+DEFAULT_RECIPE = "tracking"
+RecipeOpt = Annotated[
+    str,
+    typer.Option(
+        help="Training recipe: tracking (trained to follow the control) or paper (the paper's eq. 11 as "
+        "published)."
+    ),
+]
 
 
 def _data_dir(data: Path | None, data_opt: Path | None) -> Path | None:
@@ -38,6 +55,89 @@ def _data_dir(data: Path | None, data_opt: Path | None) -> Path | None:
 
 def _fmt(x: float, digits: int) -> str:
     return "-" if math.isnan(x) else f"{x:.{digits}f}"
+
+
+PLAIN_EVERY_S = 10.0  # off a terminal, the longest silence between two progress lines
+
+
+class PlainProgress:
+    """Progress as plain lines, for output that is not a terminal (a log file, a pipe, CI, a job
+    scheduler): rich draws its live bar only on a terminal, and elsewhere would print nothing until
+    the stage ends. ``line`` prints a milestone (a stage, an epoch) at once and anything else at
+    most every ``every`` seconds, so a long stage still shows it is alive."""
+
+    def __init__(
+        self,
+        label: str,
+        every: float = PLAIN_EVERY_S,
+        err: bool = False,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.label, self.every, self.err, self.clock = label, every, err, clock
+        self.start = clock()
+        self.last: float | None = None
+
+    def line(self, text: str, milestone: bool = True) -> None:
+        now = self.clock()
+        if milestone or self.last is None or now - self.last >= self.every:
+            self.last = now
+            elapsed = datetime.timedelta(seconds=int(now - self.start))
+            typer.echo(f"{self.label}: {text}, {elapsed} elapsed", err=self.err)
+
+
+# update(done, figures, milestone): ``done`` of the total, the figures to show beside it
+ProgressUpdate = Callable[[int, str, bool], None]
+
+
+def _on_terminal() -> bool:
+    from rich.console import Console
+
+    return Console().is_terminal  # rich's own test, so plain lines appear exactly where no bar would
+
+
+@contextlib.contextmanager
+def _progress(label: str, total: int, count: str) -> Iterator[tuple[ProgressUpdate, bool]]:
+    """A live rich bar on a terminal, plain lines elsewhere; yields the update and whether the bar
+    is live. ``count`` shows the progress, with ``{done}`` and ``{total}`` in it (e.g.
+    ``"epoch {done}/{total}"``)."""
+    if not _on_terminal():
+        plain = PlainProgress(label)
+        yield (
+            lambda done, figures, milestone: plain.line(
+                ", ".join(t for t in (count.format(done=done, total=total), figures) if t), milestone
+            ),
+            False,
+        )
+        return
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(
+        TextColumn(label),
+        BarColumn(),
+        TextColumn(count.format(done="{task.completed}", total="{task.total}")),
+        TextColumn("{task.fields[figures]}"),
+        TimeElapsedColumn(),
+        transient=False,
+    ) as bar:
+        task = bar.add_task(label, total=total, figures="")
+        yield lambda done, figures, _: bar.update(task, completed=done, figures=figures), True
+
+
+def _fit_iterations(cfg: GPLVMConfig) -> int:
+    """The most iterations a fit reports: the warm start's on a coarse subset, then the full fit's."""
+    warm = cfg.inducing is None and cfg.back_constraint_basis == 0 and cfg.warm_start_stride > 1
+    return cfg.max_iters + (cfg.warm_start_iters if warm else 0)
+
+
+def _fit_reporter(update: ProgressUpdate) -> Callable[[IterationLog], None]:
+    """Each iteration to ``update``; the first of each stage (coarse warm start, full) is a milestone."""
+    stage = [""]
+
+    def report(h: IterationLog) -> None:
+        new_stage, stage[0] = h.stage != stage[0], h.stage
+        update(h.iteration, f"{h.stage} stage, objective {h.objective:.1f}", new_stage)
+
+    return report
 
 
 @app.command()
@@ -152,8 +252,6 @@ def fit(
     force: Annotated[bool, typer.Option(help="Overwrite a run that already holds a manifold.")] = False,
 ) -> None:
     """Fit the GPLVM manifold to the pose frames (paper Section 2.1); writes RUN/."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
     from .manifold.gplvm import GPLVMConfig
     from .manifold.run import FitOptions, fit_run
 
@@ -171,19 +269,8 @@ def fit(
     opts = FitOptions(
         out=output, data=_data_dir(data, data_opt), fps=fps, force=force, plot_dims=dims, gplvm=cfg
     )
-    with Progress(
-        TextColumn("fit"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total} it"),
-        TextColumn("objective {task.fields[objective]}"),
-        TimeElapsedColumn(),
-        transient=False,
-    ) as bar:
-        warm = cfg.inducing is None and cfg.back_constraint_basis == 0 and cfg.warm_start_stride > 1
-        task = bar.add_task("fit", total=iters + (cfg.warm_start_iters if warm else 0), objective="-")
-        manifold = fit_run(
-            opts, lambda h: bar.update(task, completed=h.iteration, objective=f"{h.objective:.1f}")
-        )
+    with _progress("fit", _fit_iterations(cfg), "{done}/{total} it") as (update, _):
+        manifold = fit_run(opts, _fit_reporter(update))
     m = manifold.model
     typer.echo(
         f"wrote {output}: {m.X.shape[0]} frames -> d={latent_dim}, objective {m.objective:.1f}, "
@@ -195,9 +282,15 @@ def fit(
 def train(
     run: Annotated[Path, typer.Argument(help="Run folder holding a fitted manifold (from `fit`).")],
     variant: Annotated[str, typer.Option(help="full, no-attention or no-gplvm.")] = "full",
-    epochs: Annotated[int, typer.Option(help="Epochs (the paper: 200).")] = 200,
-    batch_size: Annotated[int, typer.Option(help="Windows per batch.")] = 32,
-    lr: Annotated[float, typer.Option(help="Adam learning rate (x0.95 after each epoch).")] = 1e-4,
+    recipe: RecipeOpt = DEFAULT_RECIPE,
+    epochs: Annotated[int | None, typer.Option(help="Epochs (the recipe's: paper 200, tracking 40).")] = None,
+    batch_size: Annotated[
+        int | None, typer.Option(help="Windows (paper: 32) or rollout samples (tracking: 64) per batch.")
+    ] = None,
+    lr: Annotated[
+        float | None,
+        typer.Option(help="Adam learning rate (paper: 1e-4 x0.95 per epoch; tracking: 1e-3 x0.97)."),
+    ] = None,
     n_control: Annotated[int, typer.Option(help="Control states n.")] = 10,
     rollout: Annotated[
         int, typer.Option(help="Feed back own predictions for the last K steps of a window.")
@@ -217,9 +310,7 @@ def train(
     force: Annotated[bool, typer.Option(help="Start again over a finished or unfinished training.")] = False,
 ) -> None:
     """Train the dynamics network DYN on a fitted manifold (paper Section 2.2)."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from .dynamics.config import NetworkConfig, TrainConfig
+    from .dynamics.config import NetworkConfig, recipe_config
     from .dynamics.run import TrainOptions, train_run
     from .errors import MotionManifoldError
 
@@ -227,31 +318,24 @@ def train(
     if predict not in ("delta", "state"):
         raise MotionManifoldError(f"--predict must be delta or state, got {predict!r}")
     net = NetworkConfig(variant=variant, n_control=n_control, predict_delta=predict == "delta")
-    cfg = TrainConfig(
-        epochs=epochs,
-        batch_size=batch_size,
-        lr=lr,
-        rollout=rollout,
-        seed=seed,
-        device=device,
+    given = {"epochs": epochs, "batch_size": batch_size, "lr": lr, "input_noise": input_noise}
+    cfg = recipe_config(
+        recipe, rollout=rollout, seed=seed, device=device, **{k: v for k, v in given.items() if v is not None}
     )
-    if input_noise is not None:
-        cfg = dataclasses.replace(cfg, input_noise=input_noise)
     opts = TrainOptions(run=run, network=net, train=cfg, resume=resume, force=force)
-    with Progress(
-        TextColumn(f"train {variant}"),
-        BarColumn(),
-        TextColumn("epoch {task.completed}/{task.total}"),
-        TextColumn("{task.fields[losses]}"),
-        TimeElapsedColumn(),
-    ) as bar:
-        task = bar.add_task("train", total=epochs, losses="")
-        out = train_run(
-            opts,
-            progress=lambda e: bar.update(
-                task, completed=e.epoch, losses=f"train {e.train_loss:.4f} val {e.val_loss:.4f}"
-            ),
-        )
+    with _progress(f"train {variant} ({recipe})", cfg.epochs, "epoch {done}/{total}") as (update, live):
+        done = [0]
+
+        def on_epoch(e: EpochLog) -> None:
+            done[0] = e.epoch
+            rollout = "" if math.isnan(e.val_rollout) else f" val rollout {e.val_rollout:.3f}"
+            update(e.epoch, f"train {e.train_loss:.4f} val {e.val_loss:.4f}{rollout}", True)
+
+        def on_batch(b: int, n: int, loss: float) -> None:
+            # off a terminal only: an epoch of a large subject can take minutes without a line
+            update(done[0], f"next epoch at batch {b}/{n}, batch loss {loss:.4f}", False)
+
+        out = train_run(opts, progress=on_epoch, batch_progress=None if live else on_batch)
     typer.echo(f"wrote {out}")
 
 
@@ -278,6 +362,14 @@ def synthesize(
         int | None,
         typer.Option(help="Re-derive the GRU state from the control context every K frames (0: never)."),
     ] = None,
+    default: Annotated[
+        str,
+        typer.Option(
+            help="Default control: own (the character's own latest states, the paper's) or hold "
+            "(keep following the last trial target, or the start trial)."
+        ),
+    ] = "own",
+    recipe: RecipeOpt = DEFAULT_RECIPE,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
 ) -> None:
     """Synthesize motion with default and target control (the paper's Algorithm 1)."""
@@ -286,15 +378,17 @@ def synthesize(
     from .control.synthesis import SynthesisConfig
 
     _check_device(device)
+    synthesis = SynthesisConfig(frames=frames, default=default)
+    if reset_every is not None:
+        synthesis = dataclasses.replace(synthesis, reset_every=reset_every)
     opts = SynthesizeOptions(
         run=run,
         start=parse_start(start),
         output=output,
         schedule=tuple(parse_control(c) for c in control or []),
         variant=variant,
-        synthesis=SynthesisConfig(frames=frames)
-        if reset_every is None
-        else SynthesisConfig(frames=frames, reset_every=reset_every),
+        recipe=recipe,
+        synthesis=synthesis,
         gif=gif,
         json=json_out,
         device=device,
@@ -314,17 +408,18 @@ def figures(
         Path | None, typer.Option("--output", "-o", help="Folder for the PNGs (default RUN/figures-VARIANT).")
     ] = None,
     variant: Annotated[str, typer.Option(help="Which trained DYN: full, no-attention or no-gplvm.")] = "full",
+    recipe: RecipeOpt = DEFAULT_RECIPE,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
 ) -> None:
     """Fig. 3 (three syntheses: latent paths, knee height, pose strips) and Fig. 5 (a transition)."""
     from .control.figures import make_figures
     from .control.synthesis import SynthesisContext
-    from .dynamics.run import load_trained
+    from .dynamics.run import dynamics_dir, load_trained
 
     _check_device(device)
-    trained = load_trained(run, variant, device)
-    out = output if output is not None else run / f"figures-{variant}"
-    for p in make_figures(SynthesisContext(trained.model, trained.latent), out):
+    trained = load_trained(run, variant, device, recipe)
+    out = output if output is not None else run / f"figures-{dynamics_dir(run, variant, recipe).name[9:]}"
+    for p in make_figures(SynthesisContext.for_trained(trained), out):
         typer.echo(f"wrote {p}")
 
 
@@ -338,28 +433,42 @@ def reproduce(
     ] = "quick",
     seed: Annotated[int, typer.Option(help="Seed of every stage.")] = 0,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
-    force: Annotated[bool, typer.Option(help="Make a finished report again.")] = False,
+    force: Annotated[
+        bool,
+        typer.Option(
+            help="Start again: delete what an earlier reproduction wrote in REPORT (its own files only)."
+        ),
+    ] = False,
 ) -> None:
     """Fit, train the three variants, run both experiments of the paper, write REPORT/report.md."""
     from .evaluation.reproduce import ReproduceOptions
+    from .evaluation.reproduce import profile as make_profile
     from .evaluation.reproduce import reproduce as run_reproduce
 
     _check_device(device)
     opts = ReproduceOptions(
         out=output, data=_data_dir(data, data_opt), profile=profile, seed=seed, device=device, force=force
     )
-    import time
-
+    # no live bar here: a line per stage and per epoch, and one per ~10 s of the fit, on stderr
+    # whether it is a terminal or a log file
     t0 = time.perf_counter()
+    iterations = _fit_iterations(make_profile(profile, seed, device).gplvm)
+    fit_lines = PlainProgress(" " * 12 + "fit", err=True)
 
     def stage(name: str) -> None:
         typer.echo(f"[{time.perf_counter() - t0:7.1f} s] {name}", err=True)
 
-    def epoch(variant: str, e: int, total: int) -> None:
-        if e == total or e % max(1, total // 10) == 0:
-            typer.echo(f"            train {variant}: epoch {e}/{total}", err=True)
+    def epoch(variant: str, e: EpochLog, total: int) -> None:
+        typer.echo(
+            f"{' ' * 12}train {variant}: epoch {e.epoch}/{total}, "
+            f"train {e.train_loss:.4f} val {e.val_loss:.4f}",
+            err=True,
+        )
 
-    path = run_reproduce(opts, stage, epoch)
+    on_fit = _fit_reporter(
+        lambda done, figures, milestone: fit_lines.line(f"{done}/{iterations} it, {figures}", milestone)
+    )
+    path = run_reproduce(opts, stage, epoch, on_fit)
     typer.echo(f"wrote {path}")
 
 

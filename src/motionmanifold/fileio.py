@@ -5,13 +5,17 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import glob
 import io
 import json
+import math
 import os
 import tempfile
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import IO
+
+import numpy as np
 
 
 @contextlib.contextmanager
@@ -52,10 +56,26 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
         tmp.write_bytes(data)
 
 
+def json_safe(obj: object) -> object:
+    """``obj`` with every non-finite float (NaN, +-inf) replaced by None and numpy scalars made
+    plain: ``json`` would write bare ``NaN``/``Infinity``, which is not JSON and which strict parsers
+    (and most languages' JSON libraries) refuse."""
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
 def atomic_write_json(path: str | Path, payload: object) -> None:
+    """Write ``payload`` as strict JSON: a missing value (NaN) is written as null."""
+    text = json.dumps(json_safe(payload), indent=2, default=str, allow_nan=False)
     with atomic_open(path) as fh:
-        json.dump(payload, fh, indent=2, default=str)
-        fh.write("\n")
+        fh.write(text + "\n")
 
 
 def atomic_write_csv(path: str | Path, header: Sequence[str], rows: Iterable[Sequence[object]]) -> None:
@@ -64,3 +84,27 @@ def atomic_write_csv(path: str | Path, header: Sequence[str], rows: Iterable[Seq
     w.writerow(header)
     w.writerows(rows)
     atomic_write_bytes(path, buf.getvalue().encode())
+
+
+def remove_written(folder: str | Path, names: Iterable[str]) -> list[Path]:
+    """Delete the files ``names`` (paths relative to ``folder``) that a run wrote, with the temp
+    files an interrupted :func:`atomic_path` of them left behind, and nothing else; a subfolder
+    left empty goes too. A folder the user shares with a run keeps the user's own files, which is
+    why a run is never cleared with ``rmtree``. Returns the paths deleted."""
+    root = Path(folder)
+    removed: list[Path] = []
+    parents: set[Path] = set()
+    for name in names:
+        dest = root / name
+        if dest.parent != root:
+            parents.add(dest.parent)
+        leftovers = dest.parent.glob(f".{glob.escape(dest.name)}.*") if dest.parent.is_dir() else ()
+        for p in (dest, *leftovers):
+            # a folder under a run's file name is not something a run wrote: leave it
+            if p.is_symlink() or p.is_file():
+                p.unlink()
+                removed.append(p)
+    for d in sorted(parents, key=lambda p: len(p.parts), reverse=True):  # deepest first
+        with contextlib.suppress(OSError):  # not empty (the user's files) or already gone
+            d.rmdir()
+    return removed

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from motionmanifold.dynamics.config import NetworkConfig, TrainConfig
+from motionmanifold.dynamics.config import NetworkConfig, TrackingConfig, TrainConfig, recipe_config
 from motionmanifold.dynamics.run import TrainedDynamics, TrainOptions, load_trained, train_run
 from motionmanifold.manifold.io import Manifold, save_manifold
 
@@ -19,6 +19,10 @@ def trained_run(manifold: Manifold, tmp_path_factory: pytest.TempPathFactory) ->
     save_manifold(manifold, run / "manifold.npz")
     cfg = TrainConfig(epochs=2, window=8, batch_size=16, lr=3e-3, input_noise=1.0)
     train_run(TrainOptions(run=run, network=TINY, train=cfg))
+    # and the tracking recipe, which the command line uses by default
+    quick = TrackingConfig(warmup=2, horizon=6, settle=3, samples_per_epoch=64)
+    tracking = recipe_config("tracking", epochs=2, batch_size=32, tracking=quick)
+    train_run(TrainOptions(run=run, network=TINY, train=tracking))
     return run
 
 

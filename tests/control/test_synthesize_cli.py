@@ -51,8 +51,23 @@ def test_synthesize_writes_bvh_gif_and_json(trained_run: Path, tmp_path: Path) -
     assert len(record["latents"]) == 120 and len(record["variance"]) == 120
     assert all(0 <= f < 120 for f in record["off_manifold_frames"])
     assert record["summary"]["frames"] == 120 and "provenance" in record
+    assert record["config"]["recipe"] == "tracking" and record["config"]["default"] == "own"
     with Image.open(gif) as im:
         assert im.n_frames == 60  # 60 Hz -> 30 fps
+
+
+def test_synthesize_held_and_open_ended_control_by_the_paper_recipe(
+    trained_run: Path, tmp_path: Path
+) -> None:
+    js = tmp_path / "held.json"
+    r = cli(
+        "synthesize", str(trained_run), "--start", "07_04@0.3", "--frames", "90", "--recipe", "paper",
+        "--control", "30:07_12", "--default", "hold", "-o", str(tmp_path / "held.bvh"), "--json", str(js),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    record = json.loads(js.read_text())
+    assert record["config"]["recipe"] == "paper" and record["config"]["default"] == "hold"
+    assert record["control"][30:] == ["07_12"] * 60 and set(record["control"][1:30]) == {"hold 07_04"}
 
 
 def test_figures_command(trained_run: Path, tmp_path: Path) -> None:
@@ -70,7 +85,10 @@ def test_figures_command(trained_run: Path, tmp_path: Path) -> None:
         (["--start", "07_04@1.5"], r"\[0, 1\)"),
         (["--start", "07_04@0.1", "--control", "10:07_12+20", "--control", "20:07_04+5"], "overlap"),
         (["--start", "07_04@0.1", "--control", "90:07_12+20"], "past the end"),
-        (["--start", "07_04@0.1", "--control", "10:07_12"], "FRAME:TARGET\\+COUNT"),
+        (["--start", "07_04@0.1", "--control", "10:07_12+"], "FRAME:TARGET\\[\\+COUNT\\]"),
+        (["--start", "07_04@0.1", "--control", "10:nowhere/walk.amc"], "no such file"),
+        (["--start", "07_04@0.1", "--default", "sometimes"], "--default must be own or hold"),
+        (["--start", "07_04@0.1", "--recipe", "paper", "--variant", "no-gplvm"], "no trained model"),
         (["--start", "1,2"], "needs 3 values"),
         (["--start", "07_04@0.1", "--frames", "1"], "--frames"),
         (["--start", "07_04@0.1", "--variant", "no-attention"], "no trained model"),
@@ -89,7 +107,7 @@ def test_bad_requests_are_one_line_errors(
 def test_bad_runs_are_one_line_errors(trained_run: Path, tmp_path: Path) -> None:
     run = tmp_path / "run"
     shutil.copytree(trained_run, run)
-    folder = dynamics_dir(run, "full")
+    folder = dynamics_dir(run, "full", "tracking")  # the command line's default recipe
 
     def synth() -> subprocess.CompletedProcess[str]:
         return cli(

@@ -163,10 +163,15 @@ def test_train_cli_bad_input(run_dir: Path) -> None:
     assert r.returncode == 2 and "variant" in r.stderr and "Traceback" not in r.stderr
     r = cli(str(run_dir / "missing"))
     assert r.returncode == 2 and "fit" in r.stderr
-    (dynamics_dir(run_dir, "full")).mkdir()
-    (dynamics_dir(run_dir, "full") / CHECKPOINT).write_bytes(b"half written")
-    r = cli(str(run_dir), "--resume", "--epochs", "1")
-    assert r.returncode == 2 and "checkpoint" in r.stderr and "Traceback" not in r.stderr
+    r = cli(str(run_dir), "--recipe", "bogus")
+    assert r.returncode == 2 and "--recipe" in r.stderr and "Traceback" not in r.stderr
+    for recipe in ("paper", "tracking"):
+        folder = dynamics_dir(run_dir, "full", recipe)
+        folder.mkdir()
+        (folder / CHECKPOINT).write_bytes(b"half written")
+        r = cli(str(run_dir), "--recipe", recipe, "--resume", "--epochs", "1")
+        assert r.returncode == 2 and "checkpoint" in r.stderr and "Traceback" not in r.stderr
+        assert str(folder) in r.stderr
 
 
 def test_psi_from_cached_projections_equals_the_gru() -> None:

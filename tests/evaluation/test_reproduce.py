@@ -5,12 +5,15 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 from PIL import Image
+
+from motionmanifold.evaluation.reproduce import written_files
 
 
 @pytest.fixture(scope="module")
@@ -44,6 +47,15 @@ def test_quick_reproduction(small_data: Path, tmp_path: Path) -> None:
         "write the report",
     ):
         assert stage in r.stderr
+    # progress off a terminal: a line per epoch with its losses, and the fit's iterations
+    for v in ("full", "no-attention", "no-gplvm"):
+        for e in (1, 2, 3):
+            assert re.search(rf"train {v}: epoch {e}/3, train \d+\.\d{{4}} val \d+\.\d{{4}}\n", r.stderr), v
+    assert re.search(r"fit: 0/130 it, coarse stage, objective -?\d+\.\d, \d+:\d\d:\d\d elapsed\n", r.stderr)
+    assert re.search(r"fit: \d+/130 it, full stage, ", r.stderr)
+    # --force deletes only what a reproduction writes: that list must hold every file it wrote
+    made = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+    assert made <= set(written_files()), made - set(written_files())
     text = (out / "report.md").read_text()
     for heading in ("## Stabilization", "## Transition", "## Motion quality", "## How this was made"):
         assert heading in text
@@ -56,7 +68,11 @@ def test_quick_reproduction(small_data: Path, tmp_path: Path) -> None:
         assert f"({fig})" in text
         with Image.open(out / fig) as im:
             assert im.size[0] > 600
-    res = json.loads((out / "results.json").read_text())
+
+    def refuse(name: str) -> object:
+        raise ValueError(f"results.json is not JSON: it holds {name}")
+
+    res = json.loads((out / "results.json").read_text(), parse_constant=refuse)
     assert set(res["variants"]) == {"full", "no-attention", "no-gplvm"}
     for v, s in res["variants"].items():
         assert 0.0 <= s["diagonal_mass"] <= s["near_diagonal_mass"] <= 1.0, v

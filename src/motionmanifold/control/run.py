@@ -3,6 +3,7 @@ a GIF/MP4 animation and a JSON record of the latent path, its GP variance and th
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from ..mocap.bvh import write_bvh
 from ..provenance import provenance
 from .schedule import ControlSegment, Start
 from .synthesis import Synthesis, SynthesisConfig, SynthesisContext, synthesize, to_motion
+from .targets import is_file_target, load_file_target
 
 
 @dataclass(frozen=True)
@@ -25,6 +27,7 @@ class SynthesizeOptions:
     output: Path
     schedule: tuple[ControlSegment, ...] = ()
     variant: str = "full"
+    recipe: str = "paper"
     synthesis: SynthesisConfig = field(default_factory=SynthesisConfig)
     gif: Path | None = None
     json: Path | None = None
@@ -48,8 +51,10 @@ def synthesize_run(opts: SynthesizeOptions) -> SynthesisReport:
             raise MotionManifoldError(f"{out}: folder {out.parent} does not exist")
     if opts.output.suffix.lower() != ".bvh":
         raise MotionManifoldError(f"-o {opts.output}: the motion is written as BVH; name a .bvh file")
-    trained = load_trained(opts.run, opts.variant, opts.device)
-    ctx = SynthesisContext(trained.model, trained.latent)
+    trained = load_trained(opts.run, opts.variant, opts.device, opts.recipe)
+    ctx = SynthesisContext.for_trained(trained)
+    for warning in add_file_targets(ctx, opts.schedule):
+        print(f"warning: {warning}", file=sys.stderr)
     result = synthesize(ctx, [opts.start], [list(opts.schedule)], opts.synthesis)
     motion = to_motion(ctx, result, 0, opts.output.stem)
     write_bvh(motion, opts.output)
@@ -72,11 +77,30 @@ def synthesize_run(opts: SynthesizeOptions) -> SynthesisReport:
     return report
 
 
+def add_file_targets(ctx: SynthesisContext, schedule: tuple[ControlSegment, ...]) -> list[str]:
+    """Load every motion-file target of the schedule as a control track; the warnings to show."""
+    warnings = []
+    for seg in schedule:
+        if seg.trial is None or not is_file_target(seg.trial) or seg.trial in ctx.track_names:
+            continue
+        if ctx.latent.kind != "gplvm":
+            raise MotionManifoldError(
+                f"--control {seg.spec}: a file target is projected into the GPLVM manifold; the "
+                f"{ctx.latent.kind} latent space has no projection"
+            )
+        f = ctx.latent.frames
+        target = load_file_target(Path(seg.trial), f, ctx.latent.decoder, ctx.latent.X, ctx.n, seg.trial)
+        ctx.add_target(target)
+        if target.warning is not None:
+            warnings.append(target.warning)
+    return warnings
+
+
 def describe(start: Start, schedule: tuple[ControlSegment, ...]) -> str:
     where = (
         f"{start.trial}@{start.phase:g}" if start.trial is not None else ",".join(map(str, start.point or ()))
     )
-    return " ".join([where, *(f"{s.start}:{s.target}+{s.count}" for s in schedule)])
+    return " ".join([where, *(s.spec for s in schedule)])
 
 
 def record(
@@ -87,7 +111,13 @@ def record(
         "run": str(opts.run),
         "model": str(folder),
         "request": describe(opts.start, opts.schedule),
-        "config": {"frames": opts.synthesis.frames, "reset_every": opts.synthesis.reset_every},
+        "config": {
+            "frames": opts.synthesis.frames,
+            "reset_every": opts.synthesis.reset_every,
+            "default": opts.synthesis.default,
+            "variant": opts.variant,
+            "recipe": opts.recipe,
+        },
         "summary": {
             k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in vars(report).items()
         },

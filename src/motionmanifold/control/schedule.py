@@ -3,14 +3,16 @@
 - A start ``TRIAL@PHASE`` is a frame of a training trial, ``PHASE`` in [0, 1) its position as a
   fraction of the trial's length (the paper's "phase" of a sequence); ``x1,x2,...`` is a latent point.
 - A control segment ``FRAME:TARGET+COUNT`` steers frames FRAME .. FRAME+COUNT-1 towards TARGET, a
-  trial name or a latent point ``x1,x2,...``; frames outside every segment are under default control.
+  trial name, a motion file (``.amc`` or ``.bvh``, see :mod:`.targets`) or a latent point
+  ``x1,x2,...``; ``FRAME:TARGET`` (no count) holds until the next
+  segment starts or the synthesis ends. Frames outside every segment are under default control.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import pairwise
 
 import numpy as np
@@ -35,13 +37,22 @@ class Start:
 @dataclass(frozen=True)
 class ControlSegment:
     start: int  # first frame it steers
-    count: int
+    count: int | None  # None: until the next segment or the end (see check_request)
     trial: str | None = None
     point: tuple[float, ...] | None = None
 
     @property
     def stop(self) -> int:
+        if self.count is None:
+            raise MotionManifoldError(
+                f"--control {self.start}:{self.target} holds open-ended; resolve it first"
+            )
         return self.start + self.count
+
+    @property
+    def spec(self) -> str:
+        """The segment as it is written on the command line."""
+        return f"{self.start}:{self.target}" + ("" if self.count is None else f"+{self.count}")
 
     @property
     def target(self) -> str:
@@ -81,48 +92,63 @@ def parse_start(text: str) -> Start:
 
 
 def parse_control(text: str) -> ControlSegment:
-    """``100:07_12+20``: from frame 100, 20 frames steered towards trial 07_12."""
+    """``100:07_12+20``: from frame 100, 20 frames steered towards trial 07_12; ``100:07_12``: from
+    frame 100 on, until the next segment or the end."""
     head, colon, rest = text.partition(":")
     target, plus, count = rest.rpartition("+")
-    if not colon or not plus or not target:
-        raise MotionManifoldError(f"--control {text!r}: expected FRAME:TARGET+COUNT, e.g. 100:07_12+20")
+    if not plus or rest.lower().endswith((".amc", ".bvh")):  # a file target's name may hold a "+"
+        target, plus, count = rest, "", ""
+    if not colon or not target or (plus and not count):
+        raise MotionManifoldError(
+            f"--control {text!r}: expected FRAME:TARGET[+COUNT], e.g. 100:07_12+20 or 100:07_12"
+        )
     try:
-        start, n = int(head), int(count)
+        start, n = int(head), (int(count) if count else None)
     except ValueError:
         raise MotionManifoldError(f"--control {text!r}: FRAME and COUNT must be whole numbers") from None
-    if start < 1 or n < 1:
+    if start < 1 or (n is not None and n < 1):
         raise MotionManifoldError(f"--control {text!r}: FRAME must be >= 1 and COUNT >= 1")
-    if _looks_numeric(target):
+    if _looks_numeric(target) and not target.lower().endswith((".amc", ".bvh")):
         return ControlSegment(start, n, point=_point(target, f"--control {text!r}"))
     return ControlSegment(start, n, trial=target)
 
 
 def check_request(
-    start: Start, schedule: Sequence[ControlSegment], frames: int, trials: Sequence[str], latent_dim: int
+    start: Start,
+    schedule: Sequence[ControlSegment],
+    frames: int,
+    trials: Sequence[str],
+    latent_dim: int,
+    start_trials: Sequence[str] | None = None,
 ) -> list[ControlSegment]:
     """The schedule sorted by frame, after checking it against the trials, the latent dimension and
-    the length ``frames`` (frame 0 is the start state)."""
+    the length ``frames`` (frame 0 is the start state), each open-ended segment given the count
+    that takes it to the next segment's start or the end."""
     if frames < 2:
         raise MotionManifoldError(f"--frames must be >= 2, got {frames}")
-    known = ", ".join(trials)
-    for name, point, what in [(start.trial, start.point, "--start")] + [
-        (s.trial, s.point, f"--control {s.start}:{s.target}+{s.count}") for s in schedule
+    starts = trials if start_trials is None else start_trials
+    for name, point, what, known in [(start.trial, start.point, "--start", starts)] + [
+        (s.trial, s.point, f"--control {s.spec}", trials) for s in schedule
     ]:
-        if name is not None and name not in trials:
-            raise MotionManifoldError(f"{what}: no trial {name!r} (trials: {known})")
+        if name is not None and name not in known:
+            raise MotionManifoldError(f"{what}: no trial {name!r} (trials: {', '.join(known)})")
         if point is not None and len(point) != latent_dim:
             raise MotionManifoldError(f"{what}: a latent point needs {latent_dim} values, got {len(point)}")
     ordered = sorted(schedule, key=lambda s: s.start)
+    for i, s in enumerate(ordered):
+        if s.start >= frames:
+            raise MotionManifoldError(f"--control {s.spec} starts past the end (frame {frames - 1})")
+        if s.count is None:
+            end = ordered[i + 1].start if i + 1 < len(ordered) else frames
+            ordered[i] = replace(s, count=max(end - s.start, 1))
     for s in ordered:
         if s.stop > frames:
             raise MotionManifoldError(
-                f"--control {s.start}:{s.target}+{s.count} runs past the end (frame {s.stop - 1} of {frames})"
+                f"--control {s.spec} runs past the end (frame {s.stop - 1} of {frames})"
             )
     for a, b in pairwise(ordered):
         if b.start < a.stop:
-            raise MotionManifoldError(
-                f"--control {a.start}:{a.target}+{a.count} and {b.start}:{b.target}+{b.count} overlap"
-            )
+            raise MotionManifoldError(f"--control {a.spec} and {b.spec} overlap")
     return ordered
 
 

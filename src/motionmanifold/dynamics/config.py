@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 from ..errors import MotionManifoldError
 
 VARIANTS = ("full", "no-attention", "no-gplvm")
+# how DYN is trained: "paper" is eq. 11 with the window's own history as control (Section 2.2);
+# "tracking" trains it to follow a control track (see dynamics/tracking.py)
+RECIPES = ("paper", "tracking")
 
 
 @dataclass(frozen=True)
@@ -34,6 +37,30 @@ class NetworkConfig:
 
 
 @dataclass(frozen=True)
+class TrackingConfig:
+    """Options of the tracking recipe (dynamics/tracking.py has the why of each)."""
+
+    warmup: int = 5  # teacher-forced steps in the start trial before the rollout
+    horizon: int = 40  # rollout steps per sample
+    settle: int = 30  # frames over which a pseudo-transition's position terms ramp in
+    step_weight: float = 1.0  # weight of the step term against the latent term
+    transition_share: float = 0.4  # samples controlled by another trial's track
+    default_share: float = 0.3  # samples under default control (own history); the rest hold
+    samples_per_epoch: int = 2048
+    grad_clip: float = 1.0  # max gradient norm (rollouts through many steps can spike)
+
+    def __post_init__(self) -> None:
+        if self.warmup < 1 or self.horizon < 1 or self.settle < 0:
+            raise MotionManifoldError("tracking: warmup and horizon must be >= 1 and settle >= 0")
+        if not (0.0 <= self.transition_share and 0.0 <= self.default_share) or (
+            self.transition_share + self.default_share > 1.0
+        ):
+            raise MotionManifoldError("tracking: transition and default shares must be >= 0 and sum to <= 1")
+        if self.samples_per_epoch < 1 or self.grad_clip <= 0:
+            raise MotionManifoldError("tracking: samples per epoch must be >= 1 and grad_clip > 0")
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """The paper's schedule by default: Adam, lr 1e-4 x 0.95 per epoch, batch 32, 200 epochs,
     windows of T = 20 frames at stride 1, loss eq. 11 with lambda = 0.1."""
@@ -54,8 +81,12 @@ class TrainConfig:
     decoder_precision: str = "float32"  # of the decoder copy the loss runs through (see latent.decoder_in)
     seed: int = 0
     device: str = "cpu"
+    recipe: str = "paper"
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)  # read by the tracking recipe only
 
     def __post_init__(self) -> None:
+        if self.recipe not in RECIPES:
+            raise MotionManifoldError(f"--recipe must be one of {', '.join(RECIPES)}, got {self.recipe!r}")
         if self.epochs < 1:
             raise MotionManifoldError(f"--epochs must be >= 1, got {self.epochs}")
         if self.batch_size < 1 or self.window < 2:
@@ -77,3 +108,29 @@ class TrainConfig:
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, object]) -> TrainConfig:
+        """The inverse of :meth:`as_dict` (a checkpoint of before the recipes is the paper's)."""
+        d = dict(d)
+        tracking = d.pop("tracking", None)
+        sub = TrackingConfig(**tracking) if isinstance(tracking, dict) else TrackingConfig()
+        return cls(**d, tracking=sub)  # type: ignore[arg-type]
+
+
+def recipe_config(recipe: str, **overrides: object) -> TrainConfig:
+    """The training options of a recipe: the paper's schedule for "paper"; for "tracking" a
+    higher learning rate (Adam 1e-3, x0.97 per epoch: the paper's 1e-4 x 0.95 is below 1e-5 after 45
+    epochs), batches of 64 rollout samples and 40 epochs, measured in benchmarks/bench_steering.py."""
+    if recipe == "tracking":
+        base: dict[str, object] = {
+            "recipe": recipe,
+            "lr": 1e-3,
+            "lr_decay": 0.97,
+            "batch_size": 64,
+            "epochs": 40,
+        }
+    else:
+        base = {"recipe": recipe}
+    base.update(overrides)
+    return TrainConfig(**base)  # type: ignore[arg-type]

@@ -4,7 +4,6 @@ RUN/dynamics-<variant>/: ``checkpoint.pt`` (every epoch), ``model.pt`` (when don
 
 from __future__ import annotations
 
-import shutil
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -12,7 +11,7 @@ from pathlib import Path
 import torch
 
 from ..errors import MotionManifoldError
-from ..fileio import atomic_write_csv, atomic_write_json
+from ..fileio import atomic_write_csv, atomic_write_json, remove_written
 from ..manifold.io import load_manifold
 from ..manifold.run import MANIFOLD_FILE
 from ..provenance import provenance
@@ -21,6 +20,9 @@ from .config import NetworkConfig, TrainConfig
 from .latent import LatentSpace
 from .network import DYN
 from .train import CHECKPOINT, MODEL, EpochLog, load_checkpoint, train
+
+# every file train_run writes into RUN/dynamics-<variant>: all that --force may delete there
+TRAIN_FILES = (CHECKPOINT, MODEL, "losses.csv", "losses.png", "config.json")
 
 
 @dataclass(frozen=True)
@@ -32,8 +34,10 @@ class TrainOptions:
     force: bool = False
 
 
-def dynamics_dir(run: Path, variant: str) -> Path:
-    return run / f"dynamics-{variant}"
+def dynamics_dir(run: Path, variant: str, recipe: str = "paper") -> Path:
+    """RUN/dynamics-VARIANT for the paper's recipe (the reproduction's folders), and
+    RUN/dynamics-VARIANT-RECIPE for another recipe, so that both can live in one run."""
+    return run / (f"dynamics-{variant}" if recipe == "paper" else f"dynamics-{variant}-{recipe}")
 
 
 def train_run(
@@ -46,9 +50,10 @@ def train_run(
         raise MotionManifoldError(
             f"{opts.run}: no {MANIFOLD_FILE}; run `motionmanifold fit -o {opts.run}` first"
         )
-    out = dynamics_dir(opts.run, opts.network.variant)
-    if opts.force and out.exists():
-        shutil.rmtree(out)
+    out = dynamics_dir(opts.run, opts.network.variant, opts.train.recipe)
+    if opts.force:
+        # only the training's own files: whatever else the user keeps in the folder stays
+        remove_written(out, TRAIN_FILES)
     elif (out / MODEL).exists():
         raise MotionManifoldError(f"{out} holds a finished training; pass --force to train it again")
     elif (out / CHECKPOINT).exists() and not opts.resume:
@@ -97,12 +102,20 @@ class TrainedDynamics:
     network: NetworkConfig
     log: list[EpochLog]
     folder: Path
+    train: TrainConfig
+
+    @property
+    def recipe(self) -> str:
+        return self.train.recipe
 
 
-def load_trained(run: Path, variant: str = "full", device: str = "cpu") -> TrainedDynamics:
+def load_trained(
+    run: Path, variant: str = "full", device: str = "cpu", recipe: str = "paper"
+) -> TrainedDynamics:
     """The trained DYN of RUN and the latent space it steps in; refuses an unfinished training, a
     model from another version, or one trained on another manifold than RUN's."""
-    folder = dynamics_dir(run, variant)
+    folder = dynamics_dir(run, variant, recipe)
+    flag = "" if recipe == "paper" else f" --recipe {recipe}"
     manifold_file = run / MANIFOLD_FILE
     if not manifold_file.is_file():
         raise MotionManifoldError(f"{run}: no {MANIFOLD_FILE}; is this a motionmanifold run folder?")
@@ -110,17 +123,18 @@ def load_trained(run: Path, variant: str = "full", device: str = "cpu") -> Train
         if (folder / CHECKPOINT).is_file():
             raise MotionManifoldError(
                 f"{folder}: training is unfinished; "
-                f"run `motionmanifold train {run} --variant {variant} --resume`"
+                f"run `motionmanifold train {run} --variant {variant}{flag} --resume`"
             )
         raise MotionManifoldError(
-            f"{folder}: no trained model; run `motionmanifold train {run} --variant {variant}`"
+            f"{folder}: no trained model; run `motionmanifold train {run} --variant {variant}{flag}`"
         )
     payload = load_checkpoint(folder / MODEL)
     manifold = load_manifold(manifold_file, device=device)
     try:
         net = NetworkConfig(**payload["network"])  # type: ignore[arg-type]
+        cfg = TrainConfig.from_dict(payload["train"])  # type: ignore[arg-type]
     except TypeError as e:
-        raise MotionManifoldError(f"{folder / MODEL}: network options of another version ({e})") from None
+        raise MotionManifoldError(f"{folder / MODEL}: options of another version ({e})") from None
     latent = LatentSpace.from_manifold(manifold, str(payload["latent_kind"]))
     if payload.get("latent_hash") != latent.fingerprint():
         raise MotionManifoldError(f"{folder / MODEL}: trained on another manifold than {manifold_file}")
@@ -135,4 +149,4 @@ def load_trained(run: Path, variant: str = "full", device: str = "cpu") -> Train
         ) from None
     model = model.to(torch.device(device)).eval()
     log = [EpochLog(**e) for e in payload["log"]]  # type: ignore[attr-defined]
-    return TrainedDynamics(model, latent, net, log, folder)
+    return TrainedDynamics(model, latent, net, log, folder, cfg)

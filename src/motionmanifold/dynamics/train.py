@@ -24,6 +24,7 @@ from .config import NetworkConfig, TrainConfig
 from .data import FrameTables, Windows, make_windows
 from .latent import LatentSpace, PoseDecoder, decoder_in
 from .network import DYN
+from .tracking import TrackTable, draw_samples, rollout_loss
 
 CHECKPOINT = "checkpoint.pt"
 MODEL = "model.pt"
@@ -40,6 +41,8 @@ class EpochLog:
     val_pose: float
     lr: float
     seconds: float
+    # the tracking recipe: its rollout loss on samples that start in the held-out part of each trial
+    val_rollout: float = float("nan")
 
 
 def window_loss(
@@ -99,6 +102,13 @@ def median_step(latent: LatentSpace) -> float:
     steps = [
         np.linalg.norm(np.diff(latent.X[lo:hi], axis=0), axis=1) for lo, hi in pairwise(latent.frames.bounds)
     ]
+    return float(np.median(np.concatenate(steps)))
+
+
+def median_pose_step(latent: LatentSpace) -> float:
+    """The median squared frame-to-frame change of the standardized pose Y within the trials."""
+    Y = latent.frames.Y
+    steps = [np.sum(np.diff(Y[lo:hi], axis=0) ** 2, axis=1) for lo, hi in pairwise(latent.frames.bounds)]
     return float(np.median(np.concatenate(steps)))
 
 
@@ -202,40 +212,112 @@ def train(
         state.log = [EpochLog(**e) for e in ck["log"]]  # type: ignore[attr-defined]
     decoder = decoder_in(latent.decoder, cfg.decoder_precision)
     noise = cfg.input_noise * median_step(latent)
+    epoch_fn = _paper_epoch if cfg.recipe == "paper" else _tracking_epoch(latent, net, cfg, device)
     for epoch in range(len(state.log) + 1, cfg.epochs + 1):
         t0 = time.perf_counter()
         torch.manual_seed(cfg.seed * 100_003 + epoch)  # shuffling and dropout of this epoch only
         state.model.train()
-        perm = torch.randperm(len(train_w))
-        inputs = tables.perturbed(noise, decoder) if noise > 0 else tables
-        sums = torch.zeros(3, dtype=torch.float64)
-        n_batches = (len(perm) + cfg.batch_size - 1) // cfg.batch_size
-        for b in range(n_batches):
-            idx = perm[b * cfg.batch_size : (b + 1) * cfg.batch_size]
-            inp, ctl = train_w.inputs[idx].to(device), train_w.controls[idx].to(device)
-            loss, lat, pose = window_loss(
-                state.model, decoder, inputs, inp, ctl, cfg.pose_weight, cfg.rollout
-            )
-            if not torch.isfinite(loss):
-                raise MotionManifoldError(
-                    f"training diverged at epoch {epoch} (loss {float(loss)}); lower --lr"
-                )
-            state.optimizer.zero_grad(set_to_none=True)
-            loss.backward()  # type: ignore[no-untyped-call]
-            state.optimizer.step()
-            sums += torch.tensor([float(t.detach()) for t in (loss, lat, pose)], dtype=torch.float64) * len(
-                idx
-            )
-            if batch_progress is not None:
-                batch_progress(b + 1, n_batches, float(loss))
+        tr, val_rollout = epoch_fn(state, decoder, tables, noise, train_w, cfg, epoch, batch_progress)
         lr = state.optimizer.param_groups[0]["lr"]
         state.scheduler.step()
-        tr = sums / len(perm)
         va = evaluate(state.model, decoder, tables, val_w, cfg)
-        entry = EpochLog(epoch, float(tr[0]), float(tr[1]), float(tr[2]), *va, lr, time.perf_counter() - t0)
+        entry = EpochLog(
+            epoch, float(tr[0]), float(tr[1]), float(tr[2]), *va, lr, time.perf_counter() - t0, val_rollout
+        )
         state.log.append(entry)
         _save(out / CHECKPOINT, state, net, cfg, latent, done=False)
         if progress is not None:
             progress(entry)
     _save(out / MODEL, state, net, cfg, latent, done=True)
     return state.model, state.log
+
+
+BatchProgress = Callable[[int, int, float], None] | None
+EpochFn = Callable[
+    [TrainState, PoseDecoder, FrameTables, float, Windows, TrainConfig, int, BatchProgress],
+    tuple[torch.Tensor, float],
+]
+
+
+def _paper_epoch(
+    state: TrainState,
+    decoder: PoseDecoder,
+    tables: FrameTables,
+    noise: float,
+    train_w: Windows,
+    cfg: TrainConfig,
+    epoch: int,
+    batch_progress: BatchProgress,
+) -> tuple[torch.Tensor, float]:
+    """One epoch of eq. 11 over shuffled teacher-forced windows: mean (loss, latent, pose)."""
+    device = tables.X.device
+    perm = torch.randperm(len(train_w))
+    inputs = tables.perturbed(noise, decoder) if noise > 0 else tables
+    sums = torch.zeros(3, dtype=torch.float64)
+    n_batches = (len(perm) + cfg.batch_size - 1) // cfg.batch_size
+    for b in range(n_batches):
+        idx = perm[b * cfg.batch_size : (b + 1) * cfg.batch_size]
+        inp, ctl = train_w.inputs[idx].to(device), train_w.controls[idx].to(device)
+        terms = window_loss(state.model, decoder, inputs, inp, ctl, cfg.pose_weight, cfg.rollout)
+        _optimize(state, terms[0], epoch, None)
+        sums += torch.tensor([float(t.detach()) for t in terms], dtype=torch.float64) * len(idx)
+        if batch_progress is not None:
+            batch_progress(b + 1, n_batches, float(terms[0].detach()))
+    return sums / len(perm), float("nan")
+
+
+def _optimize(state: TrainState, loss: torch.Tensor, epoch: int, clip: float | None) -> None:
+    if not torch.isfinite(loss):
+        raise MotionManifoldError(f"training diverged at epoch {epoch} (loss {float(loss)}); lower --lr")
+    state.optimizer.zero_grad(set_to_none=True)
+    loss.backward()  # type: ignore[no-untyped-call]
+    if clip is not None:
+        torch.nn.utils.clip_grad_norm_(state.model.parameters(), clip)
+    state.optimizer.step()
+
+
+def _tracking_epoch(
+    latent: LatentSpace, net: NetworkConfig, cfg: TrainConfig, device: torch.device
+) -> EpochFn:
+    """The tracking recipe's epoch (dynamics/tracking.py): ``samples_per_epoch`` rollout samples
+    drawn afresh each epoch from (seed, epoch), and a fixed set of held-out samples for validation."""
+    tc = cfg.tracking
+    bounds = latent.frames.bounds
+    table = TrackTable.build(bounds, net.n_control, device, cfg.validation_fraction)
+    scale = median_step(latent)
+    pose_scale = median_pose_step(latent)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    val = draw_samples(bounds, 256, tc.warmup, net.n_control, tc, gen, cfg.validation_fraction, held_out=True)
+
+    def epoch_fn(
+        state: TrainState,
+        decoder: PoseDecoder,
+        tables: FrameTables,
+        noise: float,
+        train_w: Windows,
+        cfg: TrainConfig,
+        epoch: int,
+        batch_progress: BatchProgress,
+    ) -> tuple[torch.Tensor, float]:
+        g = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)
+        inputs = tables.perturbed(noise, decoder) if noise > 0 else tables
+        sums = torch.zeros(3, dtype=torch.float64)
+        n_batches = (tc.samples_per_epoch + cfg.batch_size - 1) // cfg.batch_size
+        count = 0
+        for b in range(n_batches):
+            size = min(cfg.batch_size, tc.samples_per_epoch - b * cfg.batch_size)
+            samples = draw_samples(bounds, size, tc.warmup, net.n_control, tc, g, cfg.validation_fraction)
+            terms = rollout_loss(
+                state.model, decoder, inputs, table, samples, tc, cfg.pose_weight, scale, pose_scale
+            )
+            _optimize(state, terms[0], epoch, tc.grad_clip)
+            sums += torch.tensor([float(t.detach()) for t in terms], dtype=torch.float64) * size
+            count += size
+            if batch_progress is not None:
+                batch_progress(b + 1, n_batches, float(terms[0].detach()))
+        state.model.eval()
+        with torch.no_grad():
+            v = rollout_loss(state.model, decoder, tables, table, val, tc, cfg.pose_weight, scale, pose_scale)
+        return sums / count, float(v[0])
+
+    return epoch_fn

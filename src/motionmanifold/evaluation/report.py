@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -14,43 +12,15 @@ from ..fileio import atomic_open, atomic_write_json
 from ..manifold.io import Manifold
 from ..provenance import provenance
 from ..viz.evaluation_plots import plot_heatmaps, plot_transition_curves
-from .experiments import Stabilization, Transition
+from .experiments import Stabilization
+from .types import Profile, VariantResult
 
-if TYPE_CHECKING:
-    from .reproduce import Profile
-
-
-@dataclass(frozen=True, eq=False)
-class VariantResult:
-    variant: str
-    stabilization: Stabilization
-    transition: Transition
-    foot_skating: float
-    jerk: float
-    bone_error: float
-    npss: float
-    variance: float
-    speed_error: float
-    val_loss: float
-
-    def scalars(self) -> dict[str, float]:
-        s, t = self.stabilization, self.transition
-        return {
-            "diagonal_mass": Stabilization.diagonal_mass(s.ratios),
-            "near_diagonal_mass": Stabilization.near_diagonal_mass(s.ratios),
-            "transition_kept": float(t.kept),
-            "transition_dropped": float(t.dropped),
-            "frames_to_half_r_q": t.frames_to_half(),
-            "final_r_q": t.final_r_q(),
-            "area_r_q": t.area_r_q(),
-            "foot_skating": self.foot_skating,
-            "jerk": self.jerk,
-            "bone_error": self.bone_error,
-            "npss": self.npss,
-            "gp_variance": self.variance,
-            "speed_error": self.speed_error,
-            "val_loss": self.val_loss,
-        }
+REPORT = "report.md"
+RESULTS = "results.json"
+FIG_STABILIZATION = "fig4_stabilization.png"
+FIG_TRANSITION = "fig6_transition.png"
+# every file write_report writes into the report folder (what ``reproduce --force`` may delete)
+REPORT_FILES = (REPORT, RESULTS, FIG_STABILIZATION, FIG_TRANSITION)
 
 
 def _f(x: float, digits: int = 3) -> str:
@@ -78,10 +48,10 @@ def write_report(
     heat = {f"DYN {r.variant}": r.stabilization.ratios for r in results}
     if results:
         heat = {"real trials (reference)": results[0].stabilization.reference, **heat}
-    plot_heatmaps(heat, names, out / "fig4_stabilization.png")
+    plot_heatmaps(heat, names, out / FIG_STABILIZATION)
     switch = prof.transition.before + 1
     curves = {r.variant: (r.transition.r_p, r.transition.r_q) for r in results}
-    plot_transition_curves(curves, switch, prof.transition.control, out / "fig6_transition.png")
+    plot_transition_curves(curves, switch, prof.transition.control, out / FIG_TRANSITION)
     ref_diag = Stabilization.diagonal_mass(results[0].stabilization.reference) if results else float("nan")
     ref_near = (
         Stabilization.near_diagonal_mass(results[0].stabilization.reference) if results else float("nan")
@@ -207,10 +177,10 @@ def write_report(
         "",
     ]
     lines += [f"- `{k}`: `{v}`" for k, v in sorted(frames.hashes.items())]
-    with atomic_open(out / "report.md") as fh:
+    with atomic_open(out / REPORT) as fh:
         fh.write("\n".join(lines) + "\n")
-    atomic_write_json(
-        out / "results.json",
+    atomic_write_json(  # strict JSON: a measure that could not be taken (NaN) is written as null
+        out / RESULTS,
         {
             "profile": prof.name,
             "variants": {r.variant: r.scalars() for r in results},
@@ -229,4 +199,7 @@ def write_report(
             "provenance": prov,
         },
     )
-    return out / "report.md"
+    return out / REPORT
+
+
+__all__ = ["REPORT", "REPORT_FILES", "VariantResult", "write_report"]

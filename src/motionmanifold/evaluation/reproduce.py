@@ -4,13 +4,14 @@ Stages: fit the manifold; train the three variants (full, no-attention, no-gplvm
 stabilization and transition experiments and the motion-quality measures; the figures; and
 ``REPORT/report.md``. A stage whose output is already in REPORT (made with the same options) is
 not redone, so an interrupted reproduction continues where it stopped; a finished report is not
-overwritten without ``force``.
+overwritten without ``force``. ``force`` starts again from nothing, but deletes only the files a
+reproduction writes (:func:`written_files`); a folder that holds other files and no reproduction is
+refused, with or without ``force``, so that ``-o`` pointed at the wrong folder loses nothing.
 """
 
 from __future__ import annotations
 
 import json
-import shutil
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
@@ -21,13 +22,13 @@ import torch
 
 from ..control.figures import FigureOptions, make_figures
 from ..control.synthesis import SynthesisContext
-from ..dynamics.config import VARIANTS, NetworkConfig, TrainConfig
-from ..dynamics.run import TrainOptions, dynamics_dir, load_trained, train_run
+from ..dynamics.config import RECIPES, VARIANTS, NetworkConfig, TrainConfig
+from ..dynamics.run import TRAIN_FILES, TrainOptions, dynamics_dir, load_trained, train_run
 from ..dynamics.train import CHECKPOINT, MODEL, EpochLog
 from ..errors import MotionManifoldError
 from ..features.frames import PoseFrames
-from ..fileio import atomic_write_json
-from ..manifold.gplvm import GPLVMConfig
+from ..fileio import atomic_write_json, remove_written
+from ..manifold.gplvm import GPLVMConfig, IterationLog
 from ..manifold.io import load_manifold
 from ..manifold.run import MANIFOLD_FILE, FitOptions, fit_run
 from ..provenance import provenance
@@ -41,19 +42,15 @@ from .experiments import (
     transition,
 )
 from .metrics import forward_speed, motion_quality, npss
-from .report import VariantResult, write_report
+from .report import REPORT, REPORT_FILES, write_report
+from .types import Profile, VariantResult
 
-REPORT = "report.md"
-
-
-@dataclass(frozen=True)
-class Profile:
-    name: str
-    gplvm: GPLVMConfig
-    train: TrainConfig
-    stabilization: StabilizationConfig
-    transition: TransitionConfig
-    figures: FigureOptions
+PLAN = "reproduce.json"
+FIGURES = "figures"
+# what fit_run writes into its run folder (manifold/run.py) and make_figures into FIGURES
+# (control/figures.py): the files of a reproduction that come from those stages
+FIT_FILES = (MANIFOLD_FILE, "config.json", "fit_log.csv", "manifold.png")
+FIGURE_FILES = ("fig3_stabilization.png", "fig5_transition.png")
 
 
 def profile(name: str, seed: int = 0, device: str = "cpu") -> Profile:
@@ -93,28 +90,64 @@ class ReproduceOptions:
 
 
 Stage = Callable[[str], None]
+# (variant, the epoch just done, epochs in all)
+EpochProgress = Callable[[str, EpochLog, int], None]
+
+
+def written_files() -> tuple[str, ...]:
+    """Every file a reproduction writes, relative to REPORT: what ``force`` deletes."""
+    dyn = tuple(
+        str(dynamics_dir(Path(), v, r) / name) for v in VARIANTS for r in RECIPES for name in TRAIN_FILES
+    )
+    return (PLAN, *REPORT_FILES, *FIT_FILES, *(f"{FIGURES}/{f}" for f in FIGURE_FILES), *dyn)
+
+
+def is_reproduction(out: Path) -> bool:
+    """Whether ``out`` holds a reproduction's plan, the first file a reproduction writes."""
+    try:
+        found = json.loads((out / PLAN).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(found, dict) and isinstance(found.get("plan"), dict)
+
+
+def prepare_folder(out: Path, force: bool) -> None:
+    """Make ``out`` ready for a reproduction: create it, or continue the one it holds, or, with
+    ``force``, delete what an earlier reproduction wrote there (its files only)."""
+    if out.exists() and not out.is_dir():
+        raise MotionManifoldError(f"{out} is a file; give -o a folder")
+    if out.is_dir() and not is_reproduction(out) and any(out.iterdir()):
+        # not ours to write into (a reproduction would overwrite config.json and the like) nor
+        # to clear: the user's own files are never deleted, so --force does not help here either
+        raise MotionManifoldError(
+            f"{out} holds other files and no reproduction ({PLAN}); give -o a new or empty folder"
+        )
+    if (out / REPORT).exists() and not force:
+        raise MotionManifoldError(f"{out} holds a finished report; pass --force to make it again")
+    if force:
+        remove_written(out, written_files())
+    out.mkdir(parents=True, exist_ok=True)
 
 
 def reproduce(
     opts: ReproduceOptions,
     stage: Stage | None = None,
-    on_epoch: Callable[[str, int, int], None] | None = None,
+    on_epoch: EpochProgress | None = None,
+    on_fit: Callable[[IterationLog], None] | None = None,
 ) -> Path:
+    """Run every stage into ``opts.out``; ``stage`` hears the name of each stage as it starts,
+    ``on_epoch`` each training epoch, ``on_fit`` each iteration of the manifold fit."""
     say = stage or (lambda _: None)
     prof = profile(opts.profile, opts.seed, opts.device)
     out = opts.out
-    if (out / REPORT).exists():
-        if not opts.force:
-            raise MotionManifoldError(f"{out} holds a finished report; pass --force to make it again")
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_folder(out, opts.force)
     plan = {
         "profile": prof.name,
         "seed": opts.seed,
         "gplvm": prof.gplvm.as_dict(),
         "train": prof.train.as_dict(),
     }
-    plan_file = out / "reproduce.json"
+    plan_file = out / PLAN
     if plan_file.exists() and json.loads(plan_file.read_text()).get("plan") != json.loads(
         json.dumps(plan, default=str)
     ):
@@ -131,7 +164,7 @@ def reproduce(
         reused.append("fit")
     else:
         say("fit the manifold")
-        fit_run(FitOptions(out=out, data=opts.data, gplvm=prof.gplvm, force=True))
+        fit_run(FitOptions(out=out, data=opts.data, gplvm=prof.gplvm, force=True), on_fit)
         timings["fit"] = time.perf_counter() - t0
     for v in opts.variants:
         t0 = time.perf_counter()
@@ -167,7 +200,7 @@ def reproduce(
         if v == "full":
             t0 = time.perf_counter()
             say("figures 3 and 5")
-            make_figures(ctx, out / "figures", prof.figures)
+            make_figures(ctx, out / FIGURES, prof.figures)
             timings["figures 3 and 5"] = time.perf_counter() - t0
     say("write the report")
     reference = _reference(frames)
@@ -210,12 +243,12 @@ def evaluate_variant(
 
 
 def _epoch_reporter(
-    on_epoch: Callable[[str, int, int], None] | None, variant: str, epochs: int
+    on_epoch: EpochProgress | None, variant: str, epochs: int
 ) -> Callable[[EpochLog], None] | None:
     if on_epoch is None:
         return None
     report = on_epoch
-    return lambda e: report(variant, e.epoch, epochs)
+    return lambda e: report(variant, e, epochs)
 
 
 def _variant_result(

@@ -4,13 +4,33 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Protocol
 
-from ..dynamics.train import EpochLog
 from ..fileio import atomic_path
 from .backend import pyplot
 
 
-def plot_losses(log: Sequence[EpochLog], path: str | Path, title: str = "") -> None:
+class EpochLosses(Protocol):
+    """What the plot reads of one epoch (``dynamics.train.EpochLog`` has it): described here, not
+    imported, because viz draws for the packages above it and never imports them."""
+
+    @property
+    def epoch(self) -> int: ...
+    @property
+    def train_loss(self) -> float: ...
+    @property
+    def val_loss(self) -> float: ...
+    @property
+    def train_latent(self) -> float: ...
+    @property
+    def val_latent(self) -> float: ...
+    @property
+    def train_pose(self) -> float: ...
+    @property
+    def val_pose(self) -> float: ...
+
+
+def plot_losses(log: Sequence[EpochLosses], path: str | Path, title: str = "") -> None:
     plt = pyplot()
     epochs = [e.epoch for e in log]
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), dpi=110)

@@ -5,18 +5,30 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
 
 from ..fileio import atomic_path
-from ..manifold.decoder import GPDecoder
 from .backend import pyplot
 
 
+class VarianceDecoder(Protocol):
+    """What the plot asks of the GP (``manifold.decoder.GPDecoder`` has it): described here, not
+    imported, because viz draws for the packages above it (manifold among them) and never imports
+    them."""
+
+    @property
+    def Z(self) -> torch.Tensor: ...  # the points the GP conditions on: their device and dtype
+    @property
+    def log_variance(self) -> torch.Tensor: ...  # the kernel's signal variance (log)
+    def decode_variance(self, x: torch.Tensor) -> torch.Tensor: ...
+
+
 def variance_grid(
-    decoder: GPDecoder, X: NDArray[np.float64], dims: tuple[int, int], resolution: int = 120
+    decoder: VarianceDecoder, X: NDArray[np.float64], dims: tuple[int, int], resolution: int = 120
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """GP variance on a grid over latent ``dims``. With more than two latent dims, each grid point
     takes its other coordinates from the training latent nearest to it in the plotted plane: the
@@ -39,7 +51,7 @@ def variance_grid(
 
 
 def plot_manifold(
-    decoder: GPDecoder,
+    decoder: VarianceDecoder,
     X: NDArray[np.float64],
     bounds: Sequence[int],
     names: Sequence[str],

@@ -1,0 +1,169 @@
+"""Does control steer? Every figure of the issue "Control that steers", for each recipe side by side.
+
+    python benchmarks/bench_steering.py RUN [--recipes paper tracking] [--variants full]
+        [--frames 10000] [--hold 600] [--quick]
+
+RUN holds a fitted manifold and the trained DYNs (`motionmanifold train RUN --recipe R`). Printed
+per recipe and variant:
+- own gait: default control (the paper's: own latest states) and --default hold, from each of the
+  12 trials x 3 phases for --frames frames; the slope of the regression of the last-10-s speed on
+  the start trial's speed, how many trials keep their speed / stride / cadence within 10%;
+- held target control: all 132 ordered pairs (p, q), control by q held from frame 300: the share
+  that settles within 10% of q's speed within 90 frames, the median settling time, the share of
+  40-frame windows after settling that MMD labels q, stride and cadence against the real
+  speed-stride and speed-cadence relations (within 15%), foot skating, the largest pose change;
+- released control: q held 300 frames, then 600 frames (10 s) of default control;
+- the paper's transition experiment (K = 100, C = 20, 400 samples) and the same with C = 120,
+  beside its ceiling: the real trials' own-label rate at the experiment's 10-frame windows;
+- the stabilization diagonal mass (Fig. 4) beside the real trials' reference.
+``--quick`` shortens everything (a smoke run: 1,200 frames, a subset of pairs, fewer samples).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from motionmanifold.control.synthesis import SynthesisContext
+from motionmanifold.dynamics.run import load_trained
+from motionmanifold.evaluation.experiments import (
+    Stabilization,
+    StabilizationConfig,
+    TransitionConfig,
+    TrialLabeller,
+    real_reference,
+    stabilization,
+    transition,
+)
+from motionmanifold.evaluation.steering import HeldControl, OwnGait, RealGait, held_control, own_gait
+
+
+def own_row(label: str, g: OwnGait, real: RealGait) -> str:
+    K = len(real.names)
+    speed_ok = int(np.sum(g.per_trial_error() <= 0.1))
+    stride_ok = cadence_ok = 0
+    for k in range(K):
+        sel = np.flatnonzero(g.initial == k)
+        stride = np.nanmean([g.tail[i].stride for i in sel])
+        cadence = np.nanmean([g.tail[i].cadence for i in sel])
+        ref = real.samples[k]
+        stride_ok += int(abs(stride - ref.stride) <= 0.1 * ref.stride)
+        cadence_ok += int(abs(cadence - ref.cadence) <= 0.1 * ref.cadence)
+    v = np.array([t.speed for t in g.tail])
+    skate = np.nanmean([t.skating for t in g.tail])
+    return (
+        f"{label:<26} slope {g.slope:5.2f}  speed {speed_ok:2d}/{K}  stride {stride_ok:2d}/{K}  "
+        f"cadence {cadence_ok:2d}/{K}  tail speeds {v.min():.2f}-{v.max():.2f} m/s  skating {skate:.3f}  "
+        f"off-manifold frames {int(g.off_manifold.sum())}  finite {g.finite}"
+    )
+
+
+def held_rows(label: str, h: HeldControl, real: RealGait, labeller: TrialLabeller) -> list[str]:
+    errs = np.array([real.gait_error(a) for a in h.after])
+    gait_ok = np.mean((errs[:, 0] <= 0.15) & (errs[:, 1] <= 0.15))
+    skate = np.nanmean([a.skating for a in h.after])
+    change = max(a.max_pose_change for a in h.after)
+    settle = h.settle[np.isfinite(h.settle)]
+    rows = [
+        f"{label:<26} settled <= 90 frames {h.settled_within(90):6.1%}  median settle "
+        f"{(np.median(settle) if settle.size else np.nan):5.0f} frames "
+        f"(settled {settle.size}/{len(h.settle)})  labelled q {h.label_share(labeller):6.1%}  "
+        f"stride+cadence within 15% {gait_ok:6.1%}  skating {skate:.3f}  max pose change {change:.3f} m  "
+        f"off-manifold frames {int(h.off_manifold.sum())}"
+    ]
+    if np.isfinite(h.released_speed).any():
+        ok = np.abs(h.released_speed - h.q_speed) <= 0.1 * h.q_speed
+        rows.append(
+            f"{'  released, next 10 s':<26} mean speed within 10% of q {np.mean(ok):6.1%}  "
+            f"1-s speed in band {np.nanmean(h.released_in_band):6.1%} of frames"
+        )
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("run", type=Path)
+    ap.add_argument("--recipes", nargs="+", default=["paper", "tracking"])
+    ap.add_argument("--variants", nargs="+", default=["full"])
+    ap.add_argument("--frames", type=int, default=10_000, help="frames of the own-gait syntheses")
+    ap.add_argument("--hold", type=int, default=600, help="frames of held target control")
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--skip", nargs="*", default=[], help="parts to skip: own held released transition stab")
+    args = ap.parse_args()
+    frames = 1200 if args.quick else args.frames
+    first = load_trained(args.run, args.variants[0], recipe=args.recipes[0])
+    ctx0 = SynthesisContext.for_trained(first)
+    f = ctx0.latent.frames
+    real = RealGait.of(ctx0)
+    labeller = TrialLabeller(f.Y, f.bounds)
+    print(f"{args.run}: {len(f.names)} trials, {f.Y.shape[0]} frames at {f.fps:g} Hz")
+    print("real trials:")
+    for name, g in zip(real.names, real.samples, strict=True):
+        print(
+            f"  {name} speed {g.speed:.2f} m/s  stride {g.stride:.2f} m  cadence {g.cadence:5.1f} steps/min  "
+            f"skating {g.skating:.3f}  max pose change {g.max_pose_change:.3f} m"
+        )
+    r = real.relation
+    print(
+        f"  relations: stride = {r.stride[0]:.3f} + {r.stride[1]:.3f} v;  cadence = {r.cadence[0]:.1f} + "
+        f"{r.cadence[1]:.1f} v;  real skating {np.mean([g.skating for g in real.samples]):.3f} (max "
+        f"{max(g.skating for g in real.samples):.3f}); largest pose change "
+        f"{max(g.max_pose_change for g in real.samples):.3f} m"
+    )
+    ceiling10 = float(np.mean(np.diag(real_reference(labeller, f.Y, f.bounds, 10))))
+    ceiling40 = float(np.mean(np.diag(real_reference(labeller, f.Y, f.bounds, 40))))
+    print(
+        f"  MMD labeller ceiling: real windows get their own label {ceiling10:.1%} (10 frames), "
+        f"{ceiling40:.1%} (40)"
+    )
+    K = len(f.names)
+    pairs = None
+    if args.quick:
+        pairs = [(p, q) for p in (0, K // 2, K - 1) for q in range(0, K, 3) if p != q]
+    for variant in args.variants:
+        for recipe in args.recipes:
+            t0 = time.perf_counter()
+            trained = load_trained(args.run, variant, recipe=recipe)
+            ctx = SynthesisContext.for_trained(trained)
+            print(f"\n== {variant}, recipe {recipe} ({len(trained.log)} epochs)")
+            if "own" not in args.skip:
+                for default in ("own", "hold"):
+                    g = own_gait(ctx, real, frames, phases=3, default=default, tail=min(600, frames // 2))
+                    print(own_row(f"own gait, default {default}", g, real), flush=True)
+            if "held" not in args.skip:
+                h = held_control(ctx, real, switch=300, hold=args.hold, pairs=pairs)
+                for row in held_rows("held target control", h, real, labeller):
+                    print(row, flush=True)
+            if "released" not in args.skip:
+                h = held_control(ctx, real, switch=300, hold=300, release=600, pairs=pairs)
+                for row in held_rows("held 300, then released", h, real, labeller):
+                    print(row, flush=True)
+            if "transition" not in args.skip:
+                samples = 100 if args.quick else 400
+                for c in (20, 120):
+                    tr = transition(ctx, labeller, TransitionConfig(samples=samples, control=c))
+                    within = tr.r_q[tr.switch : tr.switch + 60]
+                    kept = f"kept {tr.kept}/{samples} (ceiling share {ceiling10 * samples:.0f}, 80%: "
+                    kept += f"{0.8 * ceiling10 * samples:.0f})"
+                    rq = f"max r_q within 60 frames {np.nanmax(within):.3f} (80% of ceiling "
+                    rq += f"{0.8 * ceiling10:.3f})  frames to r_q 0.5 {tr.frames_to_half():.0f}"
+                    print(
+                        f"{f'transition C = {c}':<26} {kept}  {rq}  final r_q {tr.final_r_q():.3f}",
+                        flush=True,
+                    )
+            if "stab" not in args.skip:
+                st = stabilization(ctx, labeller, StabilizationConfig(frames=min(frames, 1000)))
+                diag = Stabilization.diagonal_mass
+                near = Stabilization.near_diagonal_mass
+                text = f"diagonal mass {diag(st.ratios):.3f}  (real {diag(st.reference):.3f}, "
+                text += f"chance {1 / K:.3f})  within one trial {near(st.ratios):.3f} "
+                text += f"(real {near(st.reference):.3f})"
+                print(f"{'stabilization (Fig. 4)':<26} {text}", flush=True)
+            print(f"  ({time.perf_counter() - t0:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()

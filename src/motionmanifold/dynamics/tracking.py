@@ -1,0 +1,205 @@
+"""The tracking recipe: DYN trained so that following the control states pays.
+
+Why a second recipe. The paper's training (eq. 11) feeds as control states X_i^h the window's own
+history, which always ends at the current input: the control then repeats what Phi already holds,
+nothing rewards reading it, and the trained network ignores it (full and no-attention reach the
+same loss to four digits; under default control every character converges to one gait, and target
+control barely steers). This recipe changes what DYN is trained to do, not the network:
+
+- **The track rule.** A control window for trial q at latent state x is the n states of q that
+  *follow* q's row r nearest to x: rows r + 1 .. r + n (among rows that have n successors in q). It
+  is re-aligned at every step (closed loop), in training and in synthesis alike, so the window
+  always sits where the character is. Why the states ahead, not the n states up to r: the latent
+  paths of a MAP GPLVM are jagged (the second difference of consecutive latents is 0.8 of a step,
+  median), so the next state is hard to extrapolate from the past ones; with the window ahead it is
+  one of the control states, and attention can pick it out. (Trained with the windows up to r, DYN
+  stayed 1.3-2.6 median steps off the track after 10 epochs.)
+- **What a step is trained to do.** With control by q, the next state is the successor of that
+  nearest row, X_q[r + 1], the window's first state: the loss (the latent and pose terms of eq. 11,
+  plus a term on the step X_{t+1} - X_t against q's step X_q[r + 1] - X_q[r]) pulls the path onto
+  q's cycle and moves it at q's pace.
+- **Rollouts.** Each sample starts with ``warmup`` teacher-forced steps in trial p with p's own
+  history (the paper's loss), then DYN runs on its own predictions for ``horizon`` steps, under
+  one of three controls: q = p's track (hold), another trial q's track (a pseudo-transition), or
+  the character's own n latest states (default control), whose target is the track of its start
+  trial p ("keep walking like this"). Drift off a cycle can only be corrected by reading the
+  control, which is what the paper's teacher forcing never asked for.
+- **Settling.** A pseudo-transition has no ground truth for the transition itself: the position
+  terms ramp in linearly over ``settle`` frames after the switch, while the step term holds from
+  the first frame (so the character takes q's pace at once and cannot jump onto q's cycle).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import pairwise
+
+import numpy as np
+import torch
+
+from .config import TrackingConfig
+from .data import FrameTables, history_index
+from .latent import PoseDecoder
+from .network import DYN
+
+# control modes of a rollout sample
+HOLD, TRANSITION, DEFAULT = 0, 1, 2
+
+
+@dataclass(frozen=True, eq=False)
+class TrackTable:
+    """Which rows each trial's track may align to, every row's n-state history and the n states
+    ahead of it.
+
+    ``allowed`` (K, N) bool: row r may be a track row of trial k (it lies in k and has n successors
+    in k, in training in k's training part); ``history`` (N, n): rows r - n + 1 .. r, clamped at the
+    trial's first row (the paper's own-history window); ``ahead`` (N, n): rows r + 1 .. r + n, the
+    control window of the tracking recipe, clamped at the trial's last row; ``trial_of`` (N,)."""
+
+    allowed: torch.Tensor
+    history: torch.Tensor
+    ahead: torch.Tensor
+    trial_of: torch.Tensor
+
+    @classmethod
+    def build(
+        cls, bounds: tuple[int, ...], n: int, device: torch.device, validation_fraction: float = 0.0
+    ) -> TrackTable:
+        N = bounds[-1]
+        allowed = np.zeros((len(bounds) - 1, N), dtype=bool)
+        history = np.zeros((N, n), dtype=np.int64)
+        ahead = np.zeros((N, n), dtype=np.int64)
+        trial_of = np.zeros(N, dtype=np.int64)
+        for k, (lo, hi) in enumerate(pairwise(bounds)):
+            cut = hi - round(validation_fraction * (hi - lo))
+            # at least one row, even in a trial shorter than a window
+            allowed[k, lo : max(cut - n, lo + 1)] = True
+            trial_of[lo:hi] = k
+            for r in range(lo, hi):
+                history[r] = history_index(lo, r, n)
+                ahead[r] = np.minimum(np.arange(r + 1, r + n + 1), hi - 1)
+        return cls(
+            torch.as_tensor(allowed, device=device),
+            torch.as_tensor(history, device=device),
+            torch.as_tensor(ahead, device=device),
+            torch.as_tensor(trial_of, device=device),
+        )
+
+    def align(self, x: torch.Tensor, trials: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
+        """Row (B,) of each character's track trial ``trials`` (B,) nearest to its state x (B, d)."""
+        d2 = torch.cdist(x.detach().float(), X.float()).square()
+        d2 = d2.masked_fill(~self.allowed[trials], float("inf"))
+        return d2.argmin(dim=1)
+
+
+@dataclass(frozen=True, eq=False)
+class Samples:
+    """A batch of rollout samples: start rows (B,) (the first warm-up input), the trial whose track
+    controls each (B,), and the control mode (B,)."""
+
+    start: torch.Tensor
+    track: torch.Tensor
+    mode: torch.Tensor
+
+
+def draw_samples(
+    bounds: tuple[int, ...],
+    count: int,
+    warmup: int,
+    n: int,
+    cfg: TrackingConfig,
+    generator: torch.Generator,
+    validation_fraction: float,
+    held_out: bool = False,
+) -> Samples:
+    """``count`` samples: a start trial p uniformly, a start row in its training part (or, with
+    ``held_out``, its held-out last part) leaving room for the warm-up, and a mode. A transition's
+    track is another trial, uniformly; hold and default follow p's track."""
+    K = len(bounds) - 1
+    p = torch.randint(K, (count,), generator=generator)
+    lo = torch.as_tensor(bounds[:-1])[p]
+    hi = torch.as_tensor(bounds[1:])[p]
+    cut = hi - torch.round(validation_fraction * (hi - lo)).long()
+    first, last = (cut - 1, hi - warmup - 1) if held_out else (lo + n - 1, cut - warmup - 1)
+    last = torch.maximum(last, first + 1)
+    u = torch.rand(count, generator=generator)
+    start = first + (u * (last - first).double()).long()
+    r = torch.rand(count, generator=generator)
+    mode = torch.full((count,), HOLD, dtype=torch.long)
+    mode[r < cfg.transition_share + cfg.default_share] = DEFAULT
+    mode[r < cfg.transition_share] = TRANSITION
+    other = (p + 1 + torch.randint(K - 1, (count,), generator=generator)) % K if K > 1 else p
+    track = torch.where(mode == TRANSITION, other, p)
+    return Samples(start, track, mode)
+
+
+def rollout_loss(
+    model: DYN,
+    decoder: PoseDecoder,
+    tables: FrameTables,
+    table: TrackTable,
+    samples: Samples,
+    cfg: TrackingConfig,
+    pose_weight: float,
+    step_scale: float,
+    pose_scale: float,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(loss, latent term, pose term) of a batch of rollout samples. The latent and step terms are
+    in units of the data's median squared latent step ``step_scale``^2, the pose term in units of
+    its median squared pose step ``pose_scale``, so that an error of one typical frame-to-frame step
+    costs 1 in either space (and ``pose_weight``, eq. 11's lambda, does not depend on the scales)."""
+    dev = tables.X.device
+    X, Y = tables.X, tables.Y
+    start, track, mode = samples.start.to(dev), samples.track.to(dev), samples.mode.to(dev)
+    B = start.shape[0]
+    s2 = step_scale**2
+    # Theta of every training frame once per batch: the track windows index it (Psi runs on the
+    # windows of a step only: indexing a precomputed (N, n, H) table costs a zero-filled gradient
+    # of that size per step, more than running Psi)
+    e_rows = model.theta(tables.X_in, tables.FX_in)
+    own = mode == DEFAULT
+    own_idx = torch.nonzero(own).squeeze(1)
+    hist_e = e_rows[table.history[start]]  # (B, n, E): own history up to the first input
+    x, e_x = tables.X_in[start], e_rows[start]
+    h: torch.Tensor | None = None
+    lat_sum = x.new_zeros(())
+    pose_sum = x.new_zeros(())
+    step_sum = x.new_zeros(())
+    weight_sum = 0.0
+    steps = cfg.warmup + cfg.horizon
+    for i in range(steps):
+        teacher = i < cfg.warmup
+        if teacher:
+            rows = start + i
+            keys = model.control_keys(hist_e)
+            target_x, target_y, prev = X[rows + 1], Y[rows + 1], X[rows]
+            w_pos = torch.ones(B, device=dev)
+        else:
+            rows = table.align(x, track, X)
+            e_c = e_rows[table.ahead[rows]]
+            if len(own_idx):  # default control: the character's own latest states
+                e_c = e_c.index_copy(0, own_idx, hist_e[own_idx])
+            keys = model.control_keys(e_c)
+            target_x, target_y, prev = X[rows + 1], Y[rows + 1], X[rows]
+            ramp = min(1.0, (i - cfg.warmup + 1) / max(cfg.settle, 1))
+            w_pos = torch.where(mode == TRANSITION, torch.full((B,), ramp, device=dev), 1.0)
+        if h is None:
+            h = model.initial_state(keys)
+        q, h = model.phi(e_x.unsqueeze(1), h)
+        x_next = model.head(q[:, 0], keys, x)
+        y_next = decoder.decode_mean(x_next).float()
+        lat_sum = lat_sum + (w_pos * ((x_next - target_x) ** 2).sum(-1)).sum() / s2
+        pose_sum = pose_sum + (w_pos * ((y_next - target_y) ** 2).sum(-1)).sum()
+        step_sum = step_sum + (((x_next - x) - (target_x - prev)) ** 2).sum(-1).sum() / s2
+        weight_sum += B
+        if teacher and i + 1 < cfg.warmup:
+            # the next input is the real next frame; the history follows the data
+            x = tables.X_in[start + i + 1]
+            e_x = e_rows[start + i + 1]
+        else:
+            x, e_x = x_next, model.theta(x_next, y_next)
+        hist_e = torch.cat([hist_e[:, 1:], e_x.unsqueeze(1)], dim=1)
+    latent = lat_sum / weight_sum
+    pose = pose_sum / weight_sum / pose_scale
+    step = step_sum / weight_sum
+    return latent + cfg.step_weight * step + pose_weight * pose, latent, pose

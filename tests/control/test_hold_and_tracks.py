@@ -1,0 +1,106 @@
+"""Control semantics beyond the paper: the closed-loop track of the tracking recipe, open-ended
+segments and ``default="hold"``."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import torch
+
+from motionmanifold.control.controller import Controller
+from motionmanifold.control.schedule import ControlSegment, Start, parse_control
+from motionmanifold.control.synthesis import SynthesisConfig, SynthesisContext, synthesize
+from motionmanifold.dynamics.run import TrainedDynamics
+from motionmanifold.errors import MotionManifoldError
+
+
+@pytest.fixture
+def spy() -> Iterator[list[tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]]]:
+    """Every controller step's (target states or empty, mask, state before the step)."""
+    seen: list[tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]] = []
+    original = Controller.step
+
+    def step(self: Controller, target=None, mask=None):  # type: ignore[no-untyped-def]
+        states = target.states.clone() if target is not None else torch.empty(0)
+        seen.append((states, None if mask is None else mask.clone(), self.x.clone()))
+        return original(self, target, mask)
+
+    Controller.step = step  # type: ignore[method-assign]
+    try:
+        yield seen
+    finally:
+        Controller.step = original  # type: ignore[method-assign]
+
+
+def test_tracking_recipe_aligns_each_window_to_the_nearest_row(
+    trained: TrainedDynamics, spy: list[tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]]
+) -> None:
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    f = ctx.latent.frames
+    lo, hi = f.bounds[1], f.bounds[2]  # 07_12
+    synthesize(
+        ctx, [Start(trial="07_04", phase=0.3)], [[ControlSegment(5, 20, trial="07_12")]], SynthesisConfig(30)
+    )
+    X = ctx.latent.X
+    n = ctx.n
+    for states, _, x in spy[4:24]:  # the steps making frames 5..24
+        # the window is the n rows after 07_12's row nearest the state the step starts from (among
+        # the rows with n successors)
+        d = np.linalg.norm(X[lo : hi - n] - x[0].numpy(), axis=1)
+        row = lo + int(np.argmin(d))
+        expect = X[row + 1 : row + n + 1]
+        assert np.allclose(states[0].numpy(), expect, atol=1e-6)
+    assert all(s.numel() == 0 for s, _, _ in spy[:4] + spy[24:])
+
+
+def test_paper_recipe_keeps_its_open_loop_track(
+    trained: TrainedDynamics, spy: list[tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]]
+) -> None:
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="paper")
+    synthesize(
+        ctx, [Start(trial="07_04", phase=0.3)], [[ControlSegment(5, 6, trial="07_12")]], SynthesisConfig(12)
+    )
+    X = torch.as_tensor(ctx.latent.X, dtype=torch.float32)
+    rows = [int(torch.cdist(s[0, -1:], X).argmin()) for s, _, _ in spy[4:10]]
+    assert rows == list(range(rows[0], rows[0] + 6))  # one row on per step
+
+
+@pytest.mark.parametrize("recipe", ["paper", "tracking"])
+def test_default_hold_keeps_following_the_last_trial(trained: TrainedDynamics, recipe: str) -> None:
+    ctx = SynthesisContext(trained.model, trained.latent, recipe=recipe)
+    plan = [ControlSegment(20, 10, trial="07_12"), ControlSegment(40, 5, point=(0.0, 0.0, 0.0))]
+    own = synthesize(ctx, [Start(trial="07_04", phase=0.5)], [plan], SynthesisConfig(frames=60))
+    held = synthesize(
+        ctx, [Start(trial="07_04", phase=0.5)], [plan], SynthesisConfig(frames=60, default="hold")
+    )
+    assert set(own.control[0, 1:20]) == {""}
+    # before any target: the start trial; after one: the last trial target (a point is not a gait)
+    assert set(held.control[0, 1:20]) == {"hold 07_04"}
+    assert set(held.control[0, 20:30]) == {"07_12"} and set(held.control[0, 30:40]) == {"hold 07_12"}
+    assert set(held.control[0, 40:45]) == {"0,0,0"} and set(held.control[0, 45:]) == {"hold 07_12"}
+    assert not np.allclose(own.latents[0, 1:20], held.latents[0, 1:20])
+    assert np.all(np.isfinite(held.latents))
+
+
+def test_hold_is_per_character_and_a_point_start_has_nothing_to_hold(trained: TrainedDynamics) -> None:
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    x0 = tuple(float(v) for v in ctx.latent.X[3])
+    s = synthesize(
+        ctx,
+        [Start(point=x0), Start(trial="07_12", phase=0.2)],
+        [[ControlSegment(10, 5, trial="07_04")], []],
+        SynthesisConfig(frames=30, default="hold"),
+    )
+    assert set(s.control[0, 1:10]) == {""} and set(s.control[0, 15:]) == {"hold 07_04"}
+    assert set(s.control[1, 1:]) == {"hold 07_12"}
+
+
+def test_open_ended_segment_in_synthesis(trained: TrainedDynamics) -> None:
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    plan = [parse_control("10:07_12"), parse_control("30:07_04")]
+    s = synthesize(ctx, [Start(trial="07_04", phase=0.1)], [plan], SynthesisConfig(frames=50))
+    assert set(s.control[0, 10:30]) == {"07_12"} and set(s.control[0, 30:]) == {"07_04"}
+    with pytest.raises(MotionManifoldError, match="--default"):
+        SynthesisConfig(default="sometimes")

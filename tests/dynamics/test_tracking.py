@@ -1,0 +1,156 @@
+"""The tracking recipe's mechanics: the track rule, the rollout samples, the loss, training."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from motionmanifold.dynamics.config import NetworkConfig, TrackingConfig, TrainConfig, recipe_config
+from motionmanifold.dynamics.data import FrameTables, history_index
+from motionmanifold.dynamics.latent import LatentSpace, decoder_in
+from motionmanifold.dynamics.network import DYN
+from motionmanifold.dynamics.run import TrainOptions, dynamics_dir, load_trained, train_run
+from motionmanifold.dynamics.tracking import DEFAULT, HOLD, TRANSITION, TrackTable, draw_samples, rollout_loss
+from motionmanifold.dynamics.train import median_pose_step, median_step, train
+from motionmanifold.errors import MotionManifoldError
+from motionmanifold.manifold.io import Manifold, save_manifold
+
+SMALL = NetworkConfig(hidden=16, embed=16, mlp_hidden=16, n_control=4)
+QUICK = TrackingConfig(warmup=2, horizon=6, settle=3, samples_per_epoch=64)
+CPU = torch.device("cpu")
+
+
+@pytest.fixture(scope="module")
+def latent(manifold: Manifold) -> LatentSpace:
+    return LatentSpace.from_manifold(manifold)
+
+
+def test_track_table_rows_and_alignment() -> None:
+    bounds = (0, 10, 30)
+    t = TrackTable.build(bounds, 3, CPU, validation_fraction=0.2)
+    allowed = t.allowed.numpy()
+    # trial 0: its training part is rows 0..7; a track row needs its 3 successors there: rows 0..4
+    assert np.flatnonzero(allowed[0]).tolist() == list(range(5))
+    assert np.flatnonzero(allowed[1]).tolist() == list(range(10, 23))
+    assert t.history[11].tolist() == history_index(10, 11, 3).tolist() == [10, 10, 11]
+    assert t.ahead[11].tolist() == [12, 13, 14] and t.ahead[28].tolist() == [29, 29, 29]
+    assert t.trial_of.tolist() == [0] * 10 + [1] * 20
+    full = TrackTable.build(bounds, 3, CPU)
+    # without a held-out part every row with 3 successors in its trial may be a track row
+    assert np.flatnonzero(full.allowed.numpy()[0]).tolist() == list(range(7))
+    X = torch.arange(30, dtype=torch.float32)[:, None].repeat(1, 2)
+    x = torch.tensor([[3.2, 3.2], [29.0, 29.0], [12.6, 12.6], [29.0, 29.0]])
+    rows = full.align(x, torch.tensor([0, 0, 1, 1]), X)
+    # nearest within the trial asked for, never a row without n successors
+    assert rows.tolist() == [3, 6, 13, 26]
+
+
+def test_samples_start_in_the_right_part_and_mix_modes() -> None:
+    bounds = (0, 100, 250, 400)
+    g = torch.Generator().manual_seed(0)
+    cfg = TrackingConfig(transition_share=0.5, default_share=0.25)
+    s = draw_samples(bounds, 4000, 5, 10, cfg, g, 0.2)
+    p = np.searchsorted(np.asarray(bounds), s.start.numpy(), side="right") - 1
+    lo, hi = np.asarray(bounds[:-1])[p], np.asarray(bounds[1:])[p]
+    cut = hi - np.round(0.2 * (hi - lo))
+    assert np.all(s.start.numpy() >= lo + 9) and np.all(s.start.numpy() + 5 < cut)
+    mode = s.mode.numpy()
+    assert abs(np.mean(mode == TRANSITION) - 0.5) < 0.03 and abs(np.mean(mode == DEFAULT) - 0.25) < 0.03
+    track = s.track.numpy()
+    assert np.all(track[mode == TRANSITION] != p[mode == TRANSITION])
+    assert np.all(track[mode != TRANSITION] == p[mode != TRANSITION])
+    assert set(track[mode == TRANSITION]) == {0, 1, 2}
+    v = draw_samples(bounds, 500, 5, 10, cfg, g, 0.2, held_out=True)
+    pv = np.searchsorted(np.asarray(bounds), v.start.numpy(), side="right") - 1
+    lo, hi = np.asarray(bounds[:-1])[pv], np.asarray(bounds[1:])[pv]
+    assert np.all(v.start.numpy() >= hi - np.round(0.2 * (hi - lo)) - 1)
+    assert np.all(v.start.numpy() + 5 < hi)
+
+
+def test_rollout_loss_rewards_following_the_track(latent: LatentSpace) -> None:
+    """With every step of the rollout replaced by the track's successor the latent and step terms
+    vanish; the untrained network's rollouts cost much more. Both through the same loss code."""
+    torch.manual_seed(0)
+    model = DYN(latent.dim, latent.pose_dim, SMALL).eval()
+    dec = decoder_in(latent.decoder, "float64")
+    tables = FrameTables.build(latent, CPU)
+    table = TrackTable.build(latent.frames.bounds, SMALL.n_control, CPU, 0.2)
+    g = torch.Generator().manual_seed(1)
+    s = draw_samples(latent.frames.bounds, 256, QUICK.warmup, SMALL.n_control, QUICK, g, 0.2)
+    # samples whose whole rollout stays on track rows (n successors in the training part): there
+    # the oracle's nearest row is the frame itself, and its successor the true next frame
+    hi = torch.as_tensor(latent.frames.bounds[1:])[table.trial_of[s.start]]
+    lo = torch.as_tensor(latent.frames.bounds[:-1])[table.trial_of[s.start]]
+    cut = hi - torch.round(0.2 * (hi - lo)).long()
+    keep = s.start + QUICK.warmup + QUICK.horizon + SMALL.n_control < cut
+    assert int(keep.sum()) >= 32
+    s = replace(
+        s, start=s.start[keep], mode=torch.full_like(s.mode[keep], HOLD), track=table.trial_of[s.start[keep]]
+    )
+    args = (tables, table, s, QUICK, 0.1, median_step(latent), median_pose_step(latent))
+    with torch.no_grad():
+        untrained = rollout_loss(model, dec, *args)
+
+    class Oracle(DYN):
+        """Outputs the successor of the nearest track row: what the recipe asks DYN to learn."""
+
+        def head(self, q: torch.Tensor, keys: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+            rows = table.align(x, table.trial_of[s.start], tables.X)
+            return tables.X[rows + 1]
+
+    oracle = Oracle(latent.dim, latent.pose_dim, SMALL).eval()
+    with torch.no_grad():
+        perfect = rollout_loss(oracle, dec, *args)
+    # the teacher-forced warm-up targets are the true successors, which the oracle also outputs, and
+    # so is every rollout step; its pose term is what is left of the GP's reconstruction error
+    assert float(perfect[1]) < 1e-6
+    assert float(perfect[2]) < 0.2 * float(untrained[2])
+    assert float(untrained[0]) > 10 * float(perfect[0]) + 1.0
+
+
+def test_tracking_training_learns_and_resumes_exactly(latent: LatentSpace, tmp_path: Path) -> None:
+    cfg = recipe_config("tracking", epochs=4, batch_size=16, lr=3e-3, tracking=QUICK, validation_fraction=0.2)
+    _, log = train(latent, SMALL, cfg, tmp_path / "a")
+    assert all(np.isfinite(e.val_rollout) for e in log)
+    # trained to follow the track: the held-out rollout loss falls
+    assert log[-1].val_rollout < 0.9 * log[0].val_rollout
+    # resumed after epoch 1 (four epochs in all): the same weights as uninterrupted
+    train(latent, SMALL, replace(cfg, epochs=1), tmp_path / "b")
+    m_b, _ = train(latent, SMALL, cfg, tmp_path / "b", resume=True)
+    m_a = torch.load(tmp_path / "a" / "model.pt", weights_only=True)["model"]
+    for k, v in m_b.state_dict().items():
+        assert torch.equal(v, m_a[k]), k
+
+
+def test_recipes_live_side_by_side(manifold: Manifold, tmp_path: Path) -> None:
+    save_manifold(manifold, tmp_path / "manifold.npz")
+    quick = {"epochs": 1, "batch_size": 32, "window": 8}
+    train_run(TrainOptions(run=tmp_path, network=SMALL, train=recipe_config("paper", **quick)))
+    train_run(
+        TrainOptions(run=tmp_path, network=SMALL, train=recipe_config("tracking", tracking=QUICK, **quick))
+    )
+    assert dynamics_dir(tmp_path, "full").name == "dynamics-full"
+    assert dynamics_dir(tmp_path, "full", "tracking").name == "dynamics-full-tracking"
+    assert load_trained(tmp_path).recipe == "paper"
+    assert load_trained(tmp_path, recipe="tracking").recipe == "tracking"
+    with pytest.raises(MotionManifoldError, match="--recipe tracking"):
+        load_trained(tmp_path, variant="no-attention", recipe="tracking")
+
+
+def test_bad_recipe_options() -> None:
+    with pytest.raises(MotionManifoldError, match="--recipe"):
+        TrainConfig(recipe="magic")
+    with pytest.raises(MotionManifoldError, match="sum to <= 1"):
+        TrackingConfig(transition_share=0.8, default_share=0.5)
+    with pytest.raises(MotionManifoldError, match="horizon"):
+        TrackingConfig(horizon=0)
+    # a checkpoint's options read back, tracking sub-options included
+    cfg = recipe_config("tracking", tracking=QUICK)
+    assert TrainConfig.from_dict(cfg.as_dict()) == cfg
+    old = TrainConfig().as_dict()
+    del old["recipe"], old["tracking"]
+    assert TrainConfig.from_dict(old) == TrainConfig()

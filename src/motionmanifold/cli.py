@@ -249,6 +249,10 @@ def fit(
         ),
     ] = None,
     dims: Annotated[tuple[int, int], typer.Option(help="Latent dims to plot (0-based).")] = (0, 1),
+    exclude: Annotated[
+        list[str] | None,
+        typer.Option(help="Leave this trial out of the fit (repeatable), e.g. to control by it as a file."),
+    ] = None,
     force: Annotated[bool, typer.Option(help="Overwrite a run that already holds a manifold.")] = False,
 ) -> None:
     """Fit the GPLVM manifold to the pose frames (paper Section 2.1); writes RUN/."""
@@ -267,7 +271,13 @@ def fit(
     if smoothness is not None:
         cfg = dataclasses.replace(cfg, temporal_smoothness=smoothness)
     opts = FitOptions(
-        out=output, data=_data_dir(data, data_opt), fps=fps, force=force, plot_dims=dims, gplvm=cfg
+        out=output,
+        data=_data_dir(data, data_opt),
+        fps=fps,
+        force=force,
+        plot_dims=dims,
+        gplvm=cfg,
+        exclude=tuple(exclude or ()),
     )
     with _progress("fit", _fit_iterations(cfg), "{done}/{total} it") as (update, _):
         manifold = fit_run(opts, _fit_reporter(update))
@@ -289,7 +299,7 @@ def train(
     ] = None,
     lr: Annotated[
         float | None,
-        typer.Option(help="Adam learning rate (paper: 1e-4 x0.95 per epoch; tracking: 1e-3 x0.97)."),
+        typer.Option(help="Adam learning rate (paper: 1e-4 x0.95 per epoch; tracking: 5e-4 x0.95)."),
     ] = None,
     n_control: Annotated[int, typer.Option(help="Control states n.")] = 10,
     rollout: Annotated[
@@ -439,15 +449,32 @@ def reproduce(
             help="Start again: delete what an earlier reproduction wrote in REPORT (its own files only)."
         ),
     ] = False,
+    recipe: Annotated[
+        list[str] | None,
+        typer.Option(help="Training recipe(s) to measure, repeatable (default: paper and tracking)."),
+    ] = None,
 ) -> None:
-    """Fit, train the three variants, run both experiments of the paper, write REPORT/report.md."""
+    """Fit, train the three variants (each with the paper's and the tracking recipe), run both
+    experiments of the paper, write REPORT/report.md."""
     from .evaluation.reproduce import ReproduceOptions
     from .evaluation.reproduce import profile as make_profile
     from .evaluation.reproduce import reproduce as run_reproduce
 
     _check_device(device)
+    from .dynamics.config import RECIPES
+
+    recipes = tuple(recipe) if recipe else RECIPES
+    for r in recipes:
+        if r not in RECIPES:
+            raise MotionManifoldError(f"--recipe must be one of {', '.join(RECIPES)}, got {r!r}")
     opts = ReproduceOptions(
-        out=output, data=_data_dir(data, data_opt), profile=profile, seed=seed, device=device, force=force
+        out=output,
+        data=_data_dir(data, data_opt),
+        profile=profile,
+        seed=seed,
+        device=device,
+        force=force,
+        recipes=recipes,
     )
     # no live bar here: a line per stage and per epoch, and one per ~10 s of the fit, on stderr
     # whether it is a terminal or a log file

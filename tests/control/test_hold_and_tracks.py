@@ -46,11 +46,10 @@ def test_tracking_recipe_aligns_each_window_to_the_nearest_row(
     X = ctx.latent.X
     n = ctx.n
     for states, _, x in spy[4:24]:  # the steps making frames 5..24
-        # the window is the n rows after 07_12's row nearest the state the step starts from (among
-        # the rows with n successors)
-        d = np.linalg.norm(X[lo : hi - n] - x[0].numpy(), axis=1)
+        # the window ends at 07_12's row nearest the state the step starts from (not its last row)
+        d = np.linalg.norm(X[lo : hi - 1] - x[0].numpy(), axis=1)
         row = lo + int(np.argmin(d))
-        expect = X[row + 1 : row + n + 1]
+        expect = X[np.maximum(np.arange(row - n + 1, row + 1), lo)]
         assert np.allclose(states[0].numpy(), expect, atol=1e-6)
     assert all(s.numel() == 0 for s, _, _ in spy[:4] + spy[24:])
 

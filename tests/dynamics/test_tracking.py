@@ -33,20 +33,19 @@ def test_track_table_rows_and_alignment() -> None:
     bounds = (0, 10, 30)
     t = TrackTable.build(bounds, 3, CPU, validation_fraction=0.2)
     allowed = t.allowed.numpy()
-    # trial 0: its training part is rows 0..7; a track row needs its 3 successors there: rows 0..4
-    assert np.flatnonzero(allowed[0]).tolist() == list(range(5))
-    assert np.flatnonzero(allowed[1]).tolist() == list(range(10, 23))
+    # trial 0: rows 0..6 (the last 2 held out, and row 7 has its successor in the held-out part only)
+    assert np.flatnonzero(allowed[0]).tolist() == list(range(7))
+    assert np.flatnonzero(allowed[1]).tolist() == list(range(10, 25))
     assert t.history[11].tolist() == history_index(10, 11, 3).tolist() == [10, 10, 11]
-    assert t.ahead[11].tolist() == [12, 13, 14] and t.ahead[28].tolist() == [29, 29, 29]
     assert t.trial_of.tolist() == [0] * 10 + [1] * 20
     full = TrackTable.build(bounds, 3, CPU)
-    # without a held-out part every row with 3 successors in its trial may be a track row
-    assert np.flatnonzero(full.allowed.numpy()[0]).tolist() == list(range(7))
+    # without a held-out part every row but a trial's last may end a window
+    assert np.flatnonzero(full.allowed.numpy()[0]).tolist() == list(range(9))
     X = torch.arange(30, dtype=torch.float32)[:, None].repeat(1, 2)
     x = torch.tensor([[3.2, 3.2], [29.0, 29.0], [12.6, 12.6], [29.0, 29.0]])
     rows = full.align(x, torch.tensor([0, 0, 1, 1]), X)
-    # nearest within the trial asked for, never a row without n successors
-    assert rows.tolist() == [3, 6, 13, 26]
+    # nearest within the trial asked for, never a trial's last row (it has no successor)
+    assert rows.tolist() == [3, 8, 13, 28]
 
 
 def test_samples_start_in_the_right_part_and_mix_modes() -> None:
@@ -81,12 +80,12 @@ def test_rollout_loss_rewards_following_the_track(latent: LatentSpace) -> None:
     table = TrackTable.build(latent.frames.bounds, SMALL.n_control, CPU, 0.2)
     g = torch.Generator().manual_seed(1)
     s = draw_samples(latent.frames.bounds, 256, QUICK.warmup, SMALL.n_control, QUICK, g, 0.2)
-    # samples whose whole rollout stays on track rows (n successors in the training part): there
-    # the oracle's nearest row is the frame itself, and its successor the true next frame
+    # samples whose whole rollout stays on track rows (inside the training part): there the
+    # oracle's nearest row is the frame itself, and its successor the true next frame
     hi = torch.as_tensor(latent.frames.bounds[1:])[table.trial_of[s.start]]
     lo = torch.as_tensor(latent.frames.bounds[:-1])[table.trial_of[s.start]]
     cut = hi - torch.round(0.2 * (hi - lo)).long()
-    keep = s.start + QUICK.warmup + QUICK.horizon + SMALL.n_control < cut
+    keep = s.start + QUICK.warmup + QUICK.horizon + 1 < cut
     assert int(keep.sum()) >= 32
     s = replace(
         s, start=s.start[keep], mode=torch.full_like(s.mode[keep], HOLD), track=table.trial_of[s.start[keep]]

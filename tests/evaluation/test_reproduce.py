@@ -43,7 +43,9 @@ def test_quick_reproduction(small_data: Path, tmp_path: Path) -> None:
         "fit the manifold",
         "train full",
         "train no-gplvm",
+        "train full, tracking (2 epochs)",
         "evaluate no-attention",
+        "evaluate no-gplvm, tracking",
         "write the report",
     ):
         assert stage in r.stderr
@@ -51,6 +53,8 @@ def test_quick_reproduction(small_data: Path, tmp_path: Path) -> None:
     for v in ("full", "no-attention", "no-gplvm"):
         for e in (1, 2, 3):
             assert re.search(rf"train {v}: epoch {e}/3, train \d+\.\d{{4}} val \d+\.\d{{4}}\n", r.stderr), v
+        for e in (1, 2):
+            assert re.search(rf"train {v}, tracking: epoch {e}/2, train ", r.stderr), v
     assert re.search(r"fit: 0/130 it, coarse stage, objective -?\d+\.\d, \d+:\d\d:\d\d elapsed\n", r.stderr)
     assert re.search(r"fit: \d+/130 it, full stage, ", r.stderr)
     # --force deletes only what a reproduction writes: that list must hold every file it wrote
@@ -64,6 +68,7 @@ def test_quick_reproduction(small_data: Path, tmp_path: Path) -> None:
         "fig6_transition.png",
         "figures/fig3_stabilization.png",
         "figures/fig5_transition.png",
+        "figures-tracking/fig3_stabilization.png",
     ):
         assert f"({fig})" in text
         with Image.open(out / fig) as im:
@@ -73,7 +78,8 @@ def test_quick_reproduction(small_data: Path, tmp_path: Path) -> None:
         raise ValueError(f"results.json is not JSON: it holds {name}")
 
     res = json.loads((out / "results.json").read_text(), parse_constant=refuse)
-    assert set(res["variants"]) == {"full", "no-attention", "no-gplvm"}
+    names = {"full", "no-attention", "no-gplvm"}
+    assert set(res["variants"]) == names | {f"{v}, tracking" for v in names}
     for v, s in res["variants"].items():
         assert 0.0 <= s["diagonal_mass"] <= s["near_diagonal_mass"] <= 1.0, v
         assert s["transition_kept"] + s["transition_dropped"] == 60
@@ -84,6 +90,7 @@ def test_quick_reproduction(small_data: Path, tmp_path: Path) -> None:
         for row in res["stabilization_ratios"][v]:
             assert sum(row) == pytest.approx(1.0, abs=1e-3)
     assert res["variants"]["no-gplvm"]["gp_variance"] == 0.0  # PCA has no confidence
+    assert res["variants"]["no-gplvm, tracking"]["gp_variance"] == 0.0
     assert 0.0 <= res["reference"]["diagonal_mass"] <= 1.0
     # a finished report is not overwritten without --force
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)

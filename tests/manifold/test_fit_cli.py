@@ -71,4 +71,18 @@ def test_fit_bad_options(slice_dir: Path, tmp_path: Path) -> None:
         assert r.returncode == 2 and "CUDA" in r.stderr
     r = fit(str(slice_dir), "-o", str(tmp_path / "r"), "--dims", "0", "5")
     assert r.returncode == 2 and "dims" in r.stderr
+    r = fit(str(slice_dir), "-o", str(tmp_path / "r"), "--exclude", "07_99")
+    assert r.returncode == 2 and "no trial 07_99" in r.stderr and "Traceback" not in r.stderr
+    r = fit(str(slice_dir), "-o", str(tmp_path / "r"), "--exclude", "07_04", "--exclude", "07_12")
+    assert r.returncode == 2 and "leaves no trial" in r.stderr
     assert not (tmp_path / "r" / "manifold.npz").exists()
+
+
+def test_fit_leaves_out_excluded_trials(slice_dir: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    r = fit(str(slice_dir), "-o", str(run), "--iters", "2", "--exclude", "07_12")
+    assert r.returncode == 0, r.stderr
+    m = load_manifold(run / "manifold.npz")
+    assert m.frames.names == ("07_04",) and m.X.shape == (225, 3)
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["options"]["exclude"] == ["07_12"] and set(cfg["data_hashes"]) == {"07.asf", "07_04.amc"}

@@ -6,9 +6,8 @@ k - 1, under the control segment that covers frame k, or default control outside
 How a trial target becomes control states depends on the recipe DYN was trained with:
 - "paper": the window is phase-aligned when its segment starts (see :mod:`.phase`) and then
   advances one frame per step (open loop);
-- "tracking": at every step the window is the n rows that follow the target trial's row nearest to
-  the character's current latent state (closed loop, the rule it was trained with; see
-  dynamics/tracking.py).
+- "tracking": at every step the window ends at the target trial's row nearest to the character's
+  current latent state (closed loop, the rule it was trained with; see dynamics/tracking.py).
 A latent-point target is that point repeated n times.
 
 Default control is the paper's (the character's own n latest states) unless ``default="hold"``:
@@ -218,10 +217,8 @@ def synthesize(
                 rows[on_track] = _track_rows(
                     ctx, controller.x, on_track, track_of[:, k], track_of[:, k - 1], rows, k
                 )
-                # the recipe's window: the n rows ahead of the track row (tracking), or up to it (paper)
-                windows = ctx.tracks.ahead if ctx.recipe == "tracking" else ctx.tracks.history
                 for b in on_track:
-                    idx[b] = windows[int(rows[b])].cpu().numpy()
+                    idx[b] = ctx.tracks.history[int(rows[b])].cpu().numpy()
             it = torch.as_tensor(idx, device=ctx.device)
             states, embedded, projected = ctx.track_X[it], ctx.embedded[it], ctx.projected[it]
             for b in use_point:

@@ -120,13 +120,14 @@ class TrainConfig:
 
 def recipe_config(recipe: str, **overrides: object) -> TrainConfig:
     """The training options of a recipe: the paper's schedule for "paper"; for "tracking" a
-    higher learning rate (Adam 1e-3, x0.97 per epoch: the paper's 1e-4 x 0.95 is below 1e-5 after 45
-    epochs), batches of 64 rollout samples and 40 epochs, measured in benchmarks/bench_steering.py."""
+    higher learning rate (Adam 5e-4, x0.95 per epoch: the paper's 1e-4 x 0.95 is below 1e-5 after 45
+    epochs; 1e-3 x 0.97 swung the held-out figures from epoch to epoch), batches of 64 rollout
+    samples and 40 epochs, measured in benchmarks/bench_steering.py."""
     if recipe == "tracking":
         base: dict[str, object] = {
             "recipe": recipe,
-            "lr": 1e-3,
-            "lr_decay": 0.97,
+            "lr": 5e-4,
+            "lr_decay": 0.95,
             "batch_size": 64,
             "epochs": 40,
         }

@@ -6,16 +6,16 @@ nothing rewards reading it, and the trained network ignores it (full and no-atte
 same loss to four digits; under default control every character converges to one gait, and target
 control barely steers). This recipe changes what DYN is trained to do, not the network:
 
-- **The track rule.** A control window for trial q at latent state x is the n states of q that
-  *follow* q's row r nearest to x: rows r + 1 .. r + n (among rows that have n successors in q). It
-  is re-aligned at every step (closed loop), in training and in synthesis alike, so the window
-  always sits where the character is. Why the states ahead, not the n states up to r: the latent
-  paths of a MAP GPLVM are jagged (the second difference of consecutive latents is 0.8 of a step,
-  median), so the next state is hard to extrapolate from the past ones; with the window ahead it is
-  one of the control states, and attention can pick it out. (Trained with the windows up to r, DYN
-  stayed 1.3-2.6 median steps off the track after 10 epochs.)
+- **The track rule.** A control window for trial q at latent state x is the n states of q that end
+  at q's row r nearest to x (among rows that have a successor), clamped at the trial's start as in
+  :func:`.data.history_index`. It is re-aligned at every step (closed loop), in training and in
+  synthesis alike, so the window always sits where the character is; the paper's own-history
+  control is the special case where the nearest row is the current frame itself. (Tried and
+  dropped: the n states *after* r, which hold the target itself. DYN then learnt to copy the
+  window, and at the end of a trial, where no row has n successors, the character stopped: a held
+  07_04 froze, and default control left the manifold, after 8 epochs.)
 - **What a step is trained to do.** With control by q, the next state is the successor of that
-  nearest row, X_q[r + 1], the window's first state: the loss (the latent and pose terms of eq. 11,
+  nearest row, X_q[r + 1]: the loss (the latent and pose terms of eq. 11,
   plus a term on the step X_{t+1} - X_t against q's step X_q[r + 1] - X_q[r]) pulls the path onto
   q's cycle and moves it at q's pace.
 - **Rollouts.** Each sample starts with ``warmup`` teacher-forced steps in trial p with p's own
@@ -48,17 +48,14 @@ HOLD, TRANSITION, DEFAULT = 0, 1, 2
 
 @dataclass(frozen=True, eq=False)
 class TrackTable:
-    """Which rows each trial's track may align to, every row's n-state history and the n states
-    ahead of it.
+    """Which rows each trial's track may align to, and every row's n-state window.
 
-    ``allowed`` (K, N) bool: row r may be a track row of trial k (it lies in k and has n successors
-    in k, in training in k's training part); ``history`` (N, n): rows r - n + 1 .. r, clamped at the
-    trial's first row (the paper's own-history window); ``ahead`` (N, n): rows r + 1 .. r + n, the
-    control window of the tracking recipe, clamped at the trial's last row; ``trial_of`` (N,)."""
+    ``allowed`` (K, N) bool: row r may end a control window of trial k (it lies in k, has a
+    successor in k and, in training, lies in k's training part); ``history`` (N, n): rows
+    r - n + 1 .. r, clamped at the trial's first row; ``trial_of`` (N,) the trial of every row."""
 
     allowed: torch.Tensor
     history: torch.Tensor
-    ahead: torch.Tensor
     trial_of: torch.Tensor
 
     @classmethod
@@ -68,20 +65,16 @@ class TrackTable:
         N = bounds[-1]
         allowed = np.zeros((len(bounds) - 1, N), dtype=bool)
         history = np.zeros((N, n), dtype=np.int64)
-        ahead = np.zeros((N, n), dtype=np.int64)
         trial_of = np.zeros(N, dtype=np.int64)
         for k, (lo, hi) in enumerate(pairwise(bounds)):
             cut = hi - round(validation_fraction * (hi - lo))
-            # at least one row, even in a trial shorter than a window
-            allowed[k, lo : max(cut - n, lo + 1)] = True
+            allowed[k, lo : max(cut - 1, lo + 1)] = True
             trial_of[lo:hi] = k
             for r in range(lo, hi):
                 history[r] = history_index(lo, r, n)
-                ahead[r] = np.minimum(np.arange(r + 1, r + n + 1), hi - 1)
         return cls(
             torch.as_tensor(allowed, device=device),
             torch.as_tensor(history, device=device),
-            torch.as_tensor(ahead, device=device),
             torch.as_tensor(trial_of, device=device),
         )
 
@@ -176,7 +169,7 @@ def rollout_loss(
             w_pos = torch.ones(B, device=dev)
         else:
             rows = table.align(x, track, X)
-            e_c = e_rows[table.ahead[rows]]
+            e_c = e_rows[table.history[rows]]
             if len(own_idx):  # default control: the character's own latest states
                 e_c = e_c.index_copy(0, own_idx, hist_e[own_idx])
             keys = model.control_keys(e_c)

@@ -150,16 +150,16 @@ def write_report(
         ],
         rows,
     )
-    figs = out / "figures"
-    if (figs / "fig3_stabilization.png").exists():
-        lines += [
-            "",
-            "## Syntheses of the full DYN (Fig. 3, Fig. 5)",
-            "",
-            "![Fig. 3](figures/fig3_stabilization.png)",
-            "",
-            "![Fig. 5](figures/fig5_transition.png)",
-        ]
+    for folder, recipe in (("figures", "paper"), ("figures-tracking", "tracking")):
+        if (out / folder / "fig3_stabilization.png").exists():
+            lines += [
+                "",
+                f"## Syntheses of the full DYN, {recipe} recipe (Fig. 3, Fig. 5)",
+                "",
+                f"![Fig. 3]({folder}/fig3_stabilization.png)",
+                "",
+                f"![Fig. 5]({folder}/fig5_transition.png)",
+            ]
     lines += ["", "## How this was made", "", "Wall time per stage:", ""]
     lines += _table(["stage", "seconds"], [[k, f"{v:.1f}"] for k, v in timings.items()])
     if reused:
@@ -169,7 +169,9 @@ def write_report(
         "",
         f"Manifold: {prof.gplvm.as_dict()}",
         "",
-        f"Training: {prof.train.as_dict()}",
+        f"Training (paper recipe): {prof.train.as_dict()}",
+        "",
+        f"Training (tracking recipe): {prof.tracking.as_dict()}",
         "",
         f"Versions: {prov['versions']}",
         "",

@@ -22,7 +22,7 @@ import torch
 
 from ..control.figures import FigureOptions, make_figures
 from ..control.synthesis import SynthesisContext
-from ..dynamics.config import RECIPES, VARIANTS, NetworkConfig, TrainConfig
+from ..dynamics.config import RECIPES, VARIANTS, NetworkConfig, TrackingConfig, TrainConfig, recipe_config
 from ..dynamics.run import TRAIN_FILES, TrainOptions, dynamics_dir, load_trained, train_run
 from ..dynamics.train import CHECKPOINT, MODEL, EpochLog
 from ..errors import MotionManifoldError
@@ -64,6 +64,7 @@ def profile(name: str, seed: int = 0, device: str = "cpu") -> Profile:
             StabilizationConfig(seed=seed),
             TransitionConfig(seed=seed),
             FigureOptions(),
+            recipe_config("tracking", seed=seed, device=device),
         )
     if name == "quick":
         return Profile(
@@ -73,6 +74,13 @@ def profile(name: str, seed: int = 0, device: str = "cpu") -> Profile:
             StabilizationConfig(seed=seed, phases=1, frames=400),
             TransitionConfig(seed=seed, samples=60, after=100),
             FigureOptions(overview_frames=300, transition_frames=300),
+            recipe_config(
+                "tracking",
+                seed=seed,
+                device=device,
+                epochs=2,
+                tracking=TrackingConfig(horizon=20, samples_per_epoch=128),
+            ),
         )
     raise MotionManifoldError(f"--profile must be paper or quick, got {name!r}")
 
@@ -86,6 +94,7 @@ class ReproduceOptions:
     device: str = "cpu"
     force: bool = False
     variants: tuple[str, ...] = VARIANTS
+    recipes: tuple[str, ...] = RECIPES  # each variant is trained and measured with each recipe
     network: NetworkConfig = field(default_factory=NetworkConfig)
 
 
@@ -99,7 +108,17 @@ def written_files() -> tuple[str, ...]:
     dyn = tuple(
         str(dynamics_dir(Path(), v, r) / name) for v in VARIANTS for r in RECIPES for name in TRAIN_FILES
     )
-    return (PLAN, *REPORT_FILES, *FIT_FILES, *(f"{FIGURES}/{f}" for f in FIGURE_FILES), *dyn)
+    figures = tuple(f"{figures_dir(r)}/{f}" for r in RECIPES for f in FIGURE_FILES)
+    return (PLAN, *REPORT_FILES, *FIT_FILES, *figures, *dyn)
+
+
+def figures_dir(recipe: str) -> str:
+    return FIGURES if recipe == "paper" else f"{FIGURES}-{recipe}"
+
+
+def row_name(variant: str, recipe: str) -> str:
+    """A result's name in the report: the variant, and the recipe where it is not the paper's."""
+    return variant if recipe == "paper" else f"{variant}, {recipe}"
 
 
 def is_reproduction(out: Path) -> bool:
@@ -145,7 +164,7 @@ def reproduce(
         "profile": prof.name,
         "seed": opts.seed,
         "gplvm": prof.gplvm.as_dict(),
-        "train": prof.train.as_dict(),
+        "train": {r: prof.train_for(r).as_dict() for r in opts.recipes},
     }
     plan_file = out / PLAN
     if plan_file.exists() and json.loads(plan_file.read_text()).get("plan") != json.loads(
@@ -166,42 +185,43 @@ def reproduce(
         say("fit the manifold")
         fit_run(FitOptions(out=out, data=opts.data, gplvm=prof.gplvm, force=True), on_fit)
         timings["fit"] = time.perf_counter() - t0
-    for v in opts.variants:
+    runs = [(r, v) for r in opts.recipes for v in opts.variants]
+    for r, v in runs:
         t0 = time.perf_counter()
-        folder = dynamics_dir(out, v)
+        folder = dynamics_dir(out, v, r)
         net = replace(opts.network, variant=v)
+        cfg = prof.train_for(r)
+        name = row_name(v, r)
         if (folder / MODEL).exists():
-            _check_made_with(folder / "config.json", "train", prof.train.as_dict(), ignore=("device",))
+            _check_made_with(folder / "config.json", "train", cfg.as_dict(), ignore=("device",))
             _check_made_with(folder / "config.json", "network", asdict(net))
-            reused.append(f"train {v}")
+            reused.append(f"train {name}")
         else:
-            say(f"train {v} ({prof.train.epochs} epochs)")
+            say(f"train {name} ({cfg.epochs} epochs)")
             train_run(
-                TrainOptions(
-                    run=out,
-                    network=net,
-                    train=prof.train,
-                    resume=(folder / CHECKPOINT).exists(),
-                ),
-                progress=_epoch_reporter(on_epoch, v, prof.train.epochs),
+                TrainOptions(run=out, network=net, train=cfg, resume=(folder / CHECKPOINT).exists()),
+                progress=_epoch_reporter(on_epoch, name, cfg.epochs),
             )
-            timings[f"train {v}"] = time.perf_counter() - t0
+            timings[f"train {name}"] = time.perf_counter() - t0
 
     manifold = load_manifold(out / MANIFOLD_FILE, device=opts.device)
     frames = manifold.frames
     labeller = TrialLabeller(frames.Y, frames.bounds, opts.device)
     results: list[VariantResult] = []
-    for v in opts.variants:
+    for r, v in runs:
         t0 = time.perf_counter()
-        say(f"evaluate {v}")
-        ctx, result = evaluate_variant(out, v, labeller, prof.stabilization, prof.transition, opts.device)
+        name = row_name(v, r)
+        say(f"evaluate {name}")
+        ctx, result = evaluate_variant(
+            out, v, labeller, prof.stabilization, prof.transition, opts.device, recipe=r
+        )
         results.append(result)
-        timings[f"evaluate {v}"] = time.perf_counter() - t0
+        timings[f"evaluate {name}"] = time.perf_counter() - t0
         if v == "full":
             t0 = time.perf_counter()
-            say("figures 3 and 5")
-            make_figures(ctx, out / FIGURES, prof.figures)
-            timings["figures 3 and 5"] = time.perf_counter() - t0
+            say(f"figures 3 and 5 ({r})")
+            make_figures(ctx, out / figures_dir(r), prof.figures)
+            timings[f"figures 3 and 5 ({r})"] = time.perf_counter() - t0
     say("write the report")
     reference = _reference(frames)
     path = write_report(out, prof, results, reference, labeller.sigma, timings, manifold, reused)
@@ -233,13 +253,14 @@ def evaluate_variant(
     stab_cfg: StabilizationConfig,
     trans_cfg: TransitionConfig,
     device: str = "cpu",
+    recipe: str = "paper",
 ) -> tuple[SynthesisContext, VariantResult]:
     """Both experiments and the quality measures for the trained ``variant`` of RUN."""
-    trained = load_trained(run, variant, device)
-    ctx = SynthesisContext(trained.model, trained.latent)
+    trained = load_trained(run, variant, device, recipe)
+    ctx = SynthesisContext.for_trained(trained)
     stab = stabilization(ctx, labeller, stab_cfg)
     trans = transition(ctx, labeller, trans_cfg)
-    return ctx, _variant_result(variant, ctx, stab, trans, trained.log[-1].val_loss)
+    return ctx, _variant_result(row_name(variant, recipe), ctx, stab, trans, trained.log[-1].val_loss)
 
 
 def _epoch_reporter(

@@ -17,10 +17,14 @@ class Profile:
 
     name: str
     gplvm: GPLVMConfig
-    train: TrainConfig
+    train: TrainConfig  # the paper's recipe
     stabilization: StabilizationConfig
     transition: TransitionConfig
     figures: FigureOptions
+    tracking: TrainConfig  # the tracking recipe (dynamics/tracking.py), beside the paper's
+
+    def train_for(self, recipe: str) -> TrainConfig:
+        return self.tracking if recipe == "tracking" else self.train
 
 
 @dataclass(frozen=True, eq=False)

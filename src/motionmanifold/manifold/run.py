@@ -15,7 +15,7 @@ from pathlib import Path
 from ..errors import MotionManifoldError
 from ..features.frames import PoseFrames
 from ..fileio import atomic_write_csv, atomic_write_json
-from ..mocap.dataset import load_dataset
+from ..mocap.dataset import MocapDataset, load_dataset
 from ..provenance import provenance
 from ..viz.manifold_plot import plot_manifold
 from .gplvm import GPLVMConfig, IterationLog, fit_gplvm
@@ -32,6 +32,23 @@ class FitOptions:
     force: bool = False
     plot_dims: tuple[int, int] = (0, 1)
     gplvm: GPLVMConfig = field(default_factory=GPLVMConfig)
+    exclude: tuple[str, ...] = ()  # trials left out of the fit (to test control by unseen motion)
+
+
+def without(dataset: MocapDataset, exclude: tuple[str, ...]) -> MocapDataset:
+    """The dataset less the trials ``exclude`` (and their files' hashes)."""
+    if not exclude:
+        return dataset
+    unknown = sorted(set(exclude) - set(dataset.names))
+    if unknown:
+        raise MotionManifoldError(
+            f"--exclude: no trial {', '.join(unknown)} in {dataset.root} (trials: {', '.join(dataset.names)})"
+        )
+    motions = tuple(m for m in dataset.motions if m.name not in exclude)
+    if len(motions) < 1:
+        raise MotionManifoldError("--exclude leaves no trial to fit")
+    hashes = {k: v for k, v in dataset.hashes.items() if Path(k).stem not in exclude}
+    return MocapDataset(dataset.root, motions, hashes)
 
 
 def fit_run(opts: FitOptions, progress: Callable[[IterationLog], None] | None = None) -> Manifold:
@@ -41,13 +58,18 @@ def fit_run(opts: FitOptions, progress: Callable[[IterationLog], None] | None = 
     d = opts.gplvm.latent_dim
     if any(not 0 <= k < d for k in opts.plot_dims) or opts.plot_dims[0] == opts.plot_dims[1]:
         raise MotionManifoldError(f"--dims {opts.plot_dims} must be two different dims in 0..{d - 1}")
-    dataset = load_dataset(opts.data, fps=opts.fps)
+    dataset = without(load_dataset(opts.data, fps=opts.fps), opts.exclude)
     frames = PoseFrames.from_dataset(dataset)
     out.mkdir(parents=True, exist_ok=True)
     record: dict[str, object] = {
         "stage": "manifold",
         "status": "running",
-        "options": {"data": str(dataset.root), "fps": opts.fps, "plot_dims": list(opts.plot_dims)},
+        "options": {
+            "data": str(dataset.root),
+            "fps": opts.fps,
+            "plot_dims": list(opts.plot_dims),
+            "exclude": list(opts.exclude),
+        },
         "gplvm": opts.gplvm.as_dict(),
         "data": {
             "trials": list(frames.names),

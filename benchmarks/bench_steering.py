@@ -92,6 +92,12 @@ def main() -> None:
     ap.add_argument("--hold", type=int, default=600, help="frames of held target control")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--skip", nargs="*", default=[], help="parts to skip: own held released transition stab")
+    ap.add_argument(
+        "--cross",
+        action="store_true",
+        help="also the paper-trained DYN under the tracking recipe's closed-loop track rule (which part of a "
+        "difference is the training, which the rule)",
+    )
     args = ap.parse_args()
     frames = 1200 if args.quick else args.frames
     first = load_trained(args.run, args.variants[0], recipe=args.recipes[0])
@@ -123,46 +129,48 @@ def main() -> None:
     pairs = None
     if args.quick:
         pairs = [(p, q) for p in (0, K // 2, K - 1) for q in range(0, K, 3) if p != q]
-    for variant in args.variants:
-        for recipe in args.recipes:
-            t0 = time.perf_counter()
-            trained = load_trained(args.run, variant, recipe=recipe)
-            ctx = SynthesisContext.for_trained(trained)
-            print(f"\n== {variant}, recipe {recipe} ({len(trained.log)} epochs)")
-            if "own" not in args.skip:
-                for default in ("own", "hold"):
-                    g = own_gait(ctx, real, frames, phases=3, default=default, tail=min(600, frames // 2))
-                    print(own_row(f"own gait, default {default}", g, real), flush=True)
-            if "held" not in args.skip:
-                h = held_control(ctx, real, switch=300, hold=args.hold, pairs=pairs)
-                for row in held_rows("held target control", h, real, labeller):
-                    print(row, flush=True)
-            if "released" not in args.skip:
-                h = held_control(ctx, real, switch=300, hold=300, release=600, pairs=pairs)
-                for row in held_rows("held 300, then released", h, real, labeller):
-                    print(row, flush=True)
-            if "transition" not in args.skip:
-                samples = 100 if args.quick else 400
-                for c in (20, 120):
-                    tr = transition(ctx, labeller, TransitionConfig(samples=samples, control=c))
-                    within = tr.r_q[tr.switch : tr.switch + 60]
-                    kept = f"kept {tr.kept}/{samples} (ceiling share {ceiling10 * samples:.0f}, 80%: "
-                    kept += f"{0.8 * ceiling10 * samples:.0f})"
-                    rq = f"max r_q within 60 frames {np.nanmax(within):.3f} (80% of ceiling "
-                    rq += f"{0.8 * ceiling10:.3f})  frames to r_q 0.5 {tr.frames_to_half():.0f}"
-                    print(
-                        f"{f'transition C = {c}':<26} {kept}  {rq}  final r_q {tr.final_r_q():.3f}",
-                        flush=True,
-                    )
-            if "stab" not in args.skip:
-                st = stabilization(ctx, labeller, StabilizationConfig(frames=min(frames, 1000)))
-                diag = Stabilization.diagonal_mass
-                near = Stabilization.near_diagonal_mass
-                text = f"diagonal mass {diag(st.ratios):.3f}  (real {diag(st.reference):.3f}, "
-                text += f"chance {1 / K:.3f})  within one trial {near(st.ratios):.3f} "
-                text += f"(real {near(st.reference):.3f})"
-                print(f"{'stabilization (Fig. 4)':<26} {text}", flush=True)
-            print(f"  ({time.perf_counter() - t0:.0f} s)")
+    runs = [(v, r, r) for v in args.variants for r in args.recipes]
+    if args.cross and "paper" in args.recipes:
+        runs += [(v, "paper", "tracking") for v in args.variants]
+    for variant, recipe, rule in runs:
+        t0 = time.perf_counter()
+        trained = load_trained(args.run, variant, recipe=recipe)
+        ctx = SynthesisContext(trained.model, trained.latent, recipe=rule)
+        print(f"\n== {variant}, recipe {recipe}, track rule {rule} ({len(trained.log)} epochs)")
+        if "own" not in args.skip:
+            for default in ("own", "hold"):
+                g = own_gait(ctx, real, frames, phases=3, default=default, tail=min(600, frames // 2))
+                print(own_row(f"own gait, default {default}", g, real), flush=True)
+        if "held" not in args.skip:
+            h = held_control(ctx, real, switch=300, hold=args.hold, pairs=pairs)
+            for row in held_rows("held target control", h, real, labeller):
+                print(row, flush=True)
+        if "released" not in args.skip:
+            h = held_control(ctx, real, switch=300, hold=300, release=600, pairs=pairs)
+            for row in held_rows("held 300, then released", h, real, labeller):
+                print(row, flush=True)
+        if "transition" not in args.skip:
+            samples = 100 if args.quick else 400
+            for c in (20, 120):
+                tr = transition(ctx, labeller, TransitionConfig(samples=samples, control=c))
+                within = tr.r_q[tr.switch : tr.switch + 60]
+                kept = f"kept {tr.kept}/{samples} (ceiling share {ceiling10 * samples:.0f}, 80%: "
+                kept += f"{0.8 * ceiling10 * samples:.0f})"
+                rq = f"max r_q within 60 frames {np.nanmax(within):.3f} (80% of ceiling "
+                rq += f"{0.8 * ceiling10:.3f})  frames to r_q 0.5 {tr.frames_to_half():.0f}"
+                print(
+                    f"{f'transition C = {c}':<26} {kept}  {rq}  final r_q {tr.final_r_q():.3f}",
+                    flush=True,
+                )
+        if "stab" not in args.skip:
+            st = stabilization(ctx, labeller, StabilizationConfig(frames=min(frames, 1000)))
+            diag = Stabilization.diagonal_mass
+            near = Stabilization.near_diagonal_mass
+            text = f"diagonal mass {diag(st.ratios):.3f}  (real {diag(st.reference):.3f}, "
+            text += f"chance {1 / K:.3f})  within one trial {near(st.ratios):.3f} "
+            text += f"(real {near(st.reference):.3f})"
+            print(f"{'stabilization (Fig. 4)':<26} {text}", flush=True)
+        print(f"  ({time.perf_counter() - t0:.0f} s)")
 
 
 if __name__ == "__main__":

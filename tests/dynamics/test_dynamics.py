@@ -3,6 +3,7 @@ from __future__ import annotations
 import csv
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -13,8 +14,9 @@ from motionmanifold.dynamics.config import NetworkConfig, TrainConfig
 from motionmanifold.dynamics.data import FrameTables, history_index, make_windows
 from motionmanifold.dynamics.latent import LatentSpace, LinearDecoder
 from motionmanifold.dynamics.network import DYN
+from motionmanifold.dynamics.rollout import autoregress
 from motionmanifold.dynamics.run import TrainOptions, dynamics_dir, train_run
-from motionmanifold.dynamics.train import CHECKPOINT, MODEL, load_checkpoint, train, window_loss
+from motionmanifold.dynamics.train import CHECKPOINT, MODEL, _rollout, load_checkpoint, train, window_loss
 from motionmanifold.errors import MotionManifoldError
 from motionmanifold.manifold.io import Manifold, save_manifold
 
@@ -65,8 +67,10 @@ def test_step_matches_the_teacher_forced_window(latent: LatentSpace) -> None:
                 tables.X[inp[:, i]], tables.FX_in[inp[:, i]], tables.X[ctl[:, i]], tables.FX_in[ctl[:, i]], h
             )
             steps.append(x)
-    torch.testing.assert_close(torch.stack(steps, 1)[:, 0], full[:, 0])  # same start state
     assert full.shape == (3, 8, latent.dim)
+    # every step, not only the first: step 0 matches even when the GRU state is dropped between
+    # steps, the later ones only if step carries it as the window's forward pass does
+    torch.testing.assert_close(torch.stack(steps, 1), full)
 
 
 def test_attention_weights_and_the_equal_weight_ablation() -> None:
@@ -96,6 +100,17 @@ def test_training_learns_and_is_deterministic(latent: LatentSpace, tmp_path: Pat
     m1, log1 = train(latent, SMALL, QUICK, tmp_path / "a")
     m2, log2 = train(latent, SMALL, QUICK, tmp_path / "b")
     assert log1[-1].train_loss < log1[0].train_loss
+    # a falling loss alone says little: the model must beat the stay-put predictor x_{t+1} = x_t on
+    # the held-out windows (eq. 11 with the same pose weight); 3 epochs give 0.233 against 0.293
+    tables = FrameTables.build(latent, torch.device("cpu"))
+    _, va = make_windows(latent.frames.bounds, QUICK.window, SMALL.n_control, QUICK.validation_fraction)
+    with torch.no_grad():
+        still = tables.X[va.inputs]
+        pose = latent.decoder.decode_mean(still.double()).float()
+        stay_put = ((still - tables.X[va.inputs + 1]) ** 2).sum(-1).mean() + QUICK.pose_weight * (
+            (pose - tables.Y[va.inputs + 1]) ** 2
+        ).sum(-1).mean()
+    assert log1[-1].val_loss < 0.9 * float(stay_put)
     assert np.isfinite(log1[-1].val_loss) and log1[-1].lr < log1[0].lr  # lr decays each epoch
     for (k, a), b in zip(m1.state_dict().items(), m2.state_dict().values(), strict=True):
         assert torch.equal(a, b), k
@@ -121,10 +136,40 @@ def test_resume_ends_with_the_same_weights(latent: LatentSpace, tmp_path: Path) 
         assert torch.equal(a, b), k
 
 
+def test_rollout_loss_feeds_back_the_models_own_predictions(latent: LatentSpace) -> None:
+    """With ``rollout=k`` a window's first T - k steps are teacher-forced and its last k are the
+    model's own rollout, the same as synthesis under default control (dynamics/rollout.py)."""
+    torch.manual_seed(0)
+    model = DYN(latent.dim, latent.pose_dim, SMALL).eval()
+    tables = FrameTables.build(latent, torch.device("cpu"))
+    tr, _ = make_windows(latent.frames.bounds, 8, SMALL.n_control, 0.2)
+    inp, ctl = tr.inputs[:3], tr.controls[:3]
+    rows, where = torch.unique(ctl, return_inverse=True)
+    X, FX = tables.X_in[rows], tables.FX_in[rows]
+    with torch.no_grad():
+        forced = model(tables.X[inp], tables.FX_in[inp], tables.X[ctl], tables.FX_in[ctl])
+        part = _rollout(model, latent.decoder, X, FX, where, 4)
+        whole = _rollout(model, latent.decoder, X, FX, where, 8)
+        synthesis = autoregress(model, latent.decoder, tables.X[ctl[:, 0]].double(), 8)
+        losses = [float(window_loss(model, latent.decoder, tables, inp, ctl, 0.1, k)[0]) for k in (0, 4)]
+    torch.testing.assert_close(part[:, :4], forced[:, :4])
+    assert float((part[:, 4:] - forced[:, 4:]).abs().amin(dim=(0, 2)).min()) > 1e-3  # fed back
+    torch.testing.assert_close(whole, synthesis, atol=1e-5, rtol=1e-5)
+    assert losses[1] != pytest.approx(losses[0], rel=1e-3)  # window_loss uses the rollout
+
+
 def test_rollout_training_runs(latent: LatentSpace, tmp_path: Path) -> None:
     cfg = TrainConfig(epochs=1, window=8, batch_size=16, lr=3e-3, rollout=4)
-    _, log = train(latent, SMALL, cfg, tmp_path / "r")
+    rolled, log = train(latent, SMALL, cfg, tmp_path / "r")
     assert np.isfinite(log[0].train_loss)
+    # the option reaches the training loop: from the same seed, teacher forcing trains another model
+    # and logs another (lower: its inputs are the data) training loss
+    forced, log0 = train(latent, SMALL, replace(cfg, rollout=0), tmp_path / "t")
+    assert log[0].train_loss > 1.5 * log0[0].train_loss
+    assert any(
+        not torch.equal(a, b)
+        for a, b in zip(rolled.state_dict().values(), forced.state_dict().values(), strict=True)
+    )
 
 
 def test_no_gplvm_latent_is_pca_with_a_linear_decoder(manifold: Manifold) -> None:

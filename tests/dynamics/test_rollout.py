@@ -40,11 +40,18 @@ def test_stability_flags_frozen_and_off_manifold_paths() -> None:
     frozen = walking.clone()
     frozen[100:] = frozen[100]
     away = walking.clone()
-    away[200:] = 5.0  # far from every training point: high variance
+    # from frame 200 on a circle of radius 5, far from every training point (high variance) but
+    # still moving (5x the data's step), so only the variance rule can flag it
+    away[200:] *= 5.0
     paths = torch.stack([walking, frozen, away])
-    st = stability(paths, dec.decode_variance(paths).numpy(), data_step=0.05, max_variance=0.5)
+    var = dec.decode_variance(paths).numpy()
+    assert var[2, 199] < 0.5 < var[2, 200]  # the input really crosses the limit at frame 200
+    # a data step a little below the path's (chords of 0.05 rad, 0.04999): no window sits on the limit
+    st = stability(paths, var, data_step=0.045, max_variance=0.5)
     assert st.stable_frames[0] == 300
-    assert 40 <= st.stable_frames[1] <= 100  # the first 60-frame stretch that is mostly still
+    # frozen from step 100 on: the 60-step window starting at j holds 100 - j moving steps, and the
+    # first whose mean is below 0.1 x 0.045 is j = 95 (5 x 0.05 / 60 = 0.0042; j = 94: 0.0050)
+    assert st.stable_frames[1] == 95
     assert st.stable_frames[2] == 200
     assert st.step_ratio[0] > 0.9 and st.step_ratio[1] == 0.0
     assert st.variance[2] > st.variance[0]

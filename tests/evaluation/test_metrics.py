@@ -12,7 +12,8 @@ from motionmanifold.evaluation.experiments import (
     _ratio_matrix,
     real_reference,
 )
-from motionmanifold.evaluation.metrics import bone_error, foot_skating, mean_jerk, npss
+from motionmanifold.evaluation.metrics import foot_skating, mean_jerk, motion_quality, npss
+from motionmanifold.features.frames import PoseFrames
 from motionmanifold.manifold.io import Manifold
 from motionmanifold.mocap.dataset import MocapDataset
 
@@ -31,9 +32,11 @@ def test_real_walking_barely_skates_and_a_gliding_pose_does(dataset60: MocapData
     assert foot_skating(glide) > 0.9
 
 
-def test_jerk_and_bone_lengths(dataset60: MocapDataset) -> None:
+def test_jerk(dataset60: MocapDataset) -> None:
     m = dataset60["07_01"]
-    assert mean_jerk(m) > 1.0 and bone_error(m) < 1e-9
+    assert mean_jerk(m) > 1.0
+    # no bone-length measure: on a fixed skeleton it is zero by construction for every model
+    assert set(motion_quality(m).as_dict()) == {"foot_skating", "jerk"}
     n = m.n_frames
     still = replace(
         m,
@@ -88,3 +91,25 @@ def test_real_windows_are_labelled_by_their_own_trial_mostly(manifold: Manifold)
     lab = TrialLabeller(f.Y, f.bounds)
     ref = real_reference(lab, f.Y, f.bounds, 40)
     assert ref.shape == (2, 2) and Stabilization.diagonal_mass(ref) > 0.9  # two very different speeds
+
+
+def test_the_labeller_tells_all_twelve_trials_apart(dataset60: MocapDataset) -> None:
+    """Two trials of very different speeds are easy; on all 12 real trials the windows of a trial
+    must still get their own trial's label far more often than chance (1/12), and a wrong label
+    should be a trial of nearby speed. Measured: 10-frame windows 0.53 own label, every trial's own
+    share at least 0.3, wrong labels 2.7 trials away in speed order (4.3 if uniform); 40-frame
+    windows 0.78 own label."""
+    f = PoseFrames.from_dataset(dataset60)
+    assert len(f.names) == 12 and list(f.speeds) == sorted(f.speeds)  # rows in speed order
+    lab = TrialLabeller(f.Y, f.bounds)
+    short = real_reference(lab, f.Y, f.bounds, 10)
+    long = real_reference(lab, f.Y, f.bounds, 40)
+    np.testing.assert_allclose(short.sum(axis=1), 1.0)
+    assert Stabilization.diagonal_mass(short) > 0.45  # chance: 0.083
+    assert np.all(np.diag(short) > 0.25)  # no trial is lost among the others
+    rank = np.abs(np.arange(12)[:, None] - np.arange(12)[None, :])
+    wrong = short * (rank > 0)
+    if wrong.sum() > 0:  # (a perfect labeller makes no wrong labels to place)
+        assert (wrong * rank).sum() / wrong.sum() < 0.8 * rank.sum() / (12 * 11)  # nearer than uniform
+    # longer windows hold more of a trial's distribution: better labels
+    assert Stabilization.diagonal_mass(long) > max(0.7, Stabilization.diagonal_mass(short) + 0.15)

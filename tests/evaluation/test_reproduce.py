@@ -9,7 +9,9 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 from PIL import Image
 
@@ -63,6 +65,9 @@ def test_quick_reproduction(small_data: Path, tmp_path: Path) -> None:
     text = (out / "report.md").read_text()
     for heading in ("## Stabilization", "## Transition", "## Motion quality", "## How this was made"):
         assert heading in text
+    # how it was made: every stage's options, the network's and the experiments' sizes too
+    for made in ("Training (paper recipe)", "Training (tracking recipe)", "'n_control': 10", "'samples': 60"):
+        assert made in text, made
     for fig in (
         "fig4_stabilization.png",
         "fig6_transition.png",
@@ -85,13 +90,56 @@ def test_quick_reproduction(small_data: Path, tmp_path: Path) -> None:
         assert s["transition_kept"] + s["transition_dropped"] == 60
         if s["transition_kept"]:
             assert 0.0 <= s["final_r_q"] <= 1.0 and 0.0 <= s["area_r_q"] <= 1.0
-        assert 0.0 <= s["foot_skating"] <= 1.0 and s["jerk"] > 0 and s["bone_error"] < 1e-6
+        assert 0.0 <= s["foot_skating"] <= 1.0 and s["jerk"] > 0
         assert math.isfinite(s["npss"]) and s["npss"] >= 0 and math.isfinite(s["val_loss"])
         for row in res["stabilization_ratios"][v]:
             assert sum(row) == pytest.approx(1.0, abs=1e-3)
     assert res["variants"]["no-gplvm"]["gp_variance"] == 0.0  # PCA has no confidence
     assert res["variants"]["no-gplvm, tracking"]["gp_variance"] == 0.0
     assert 0.0 <= res["reference"]["diagonal_mass"] <= 1.0
+    check_results(res, text)
     # a finished report is not overwritten without --force
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert again.returncode == 2 and "--force" in again.stderr
+
+
+def check_results(res: dict[str, Any], text: str, trials: int = 3, samples: int = 60) -> None:
+    """What results.json and the report must agree on, beyond each number's range: the scalars are
+    the matrices' and curves' own summaries, the real reference is far above chance, and the
+    report's tables print the same numbers (the quick profile: K = 100, C = 20, 100 after)."""
+    variants = set(res["variants"])
+    assert set(res["stabilization_ratios"]) == variants and set(res["transition_curves"]) == variants
+    near = np.abs(np.arange(trials)[:, None] - np.arange(trials)[None, :]) <= 1
+    switch, frames = 101, 221
+    for v, s in res["variants"].items():
+        r = np.array(res["stabilization_ratios"][v])
+        assert r.shape == (trials, trials) and np.all(r >= 0), v
+        np.testing.assert_allclose(r.sum(axis=1), 1.0, atol=1e-3)
+        assert s["diagonal_mass"] == pytest.approx(np.diag(r).mean(), abs=1e-3), v
+        assert s["near_diagonal_mass"] == pytest.approx((r * near).sum(axis=1).mean(), abs=1e-3), v
+        assert s["transition_kept"] + s["transition_dropped"] == samples
+        curves = res["transition_curves"][v]
+        r_p, r_q = np.array(curves["r_p"], dtype=float), np.array(curves["r_q"], dtype=float)
+        assert r_p.shape == r_q.shape == (frames,), v
+        if s["transition_kept"]:
+            assert np.all(r_p + r_q <= 1.0 + 1e-3), v  # shares of one set of samples
+            assert r_p[switch - 1] == 1.0, v  # kept: labelled p at the last frame before the switch
+            assert s["final_r_q"] == pytest.approx(r_q[-1], abs=1e-3), v
+            assert s["area_r_q"] == pytest.approx(r_q[switch:].mean(), abs=1e-3), v
+            hit = np.flatnonzero(r_q[switch:] >= 0.5)
+            assert (s["frames_to_half_r_q"] is None) == (hit.size == 0), v
+            if hit.size:
+                assert s["frames_to_half_r_q"] == hit[0], v
+        assert "bone_error" not in s  # zero by construction on a fixed skeleton: not a measure
+        assert f"| {v} | {s['foot_skating']:.3f} | {s['jerk']:.1f} | {s['npss']:.3f} |" in text, v
+    assert res["variants"]["full"]["gp_variance"] > 0.0  # the GPLVM's decoder has a confidence
+    ref = res["reference"]
+    # the real trials' own windows (in-sample): far above chance, 1 / trials
+    assert ref["diagonal_mass"] > 2.0 / trials and ref["near_diagonal_mass"] >= ref["diagonal_mass"]
+    # the real row's NPSS is first half against second half of each trial, not a literal 0
+    assert "bone_error" not in ref and math.isfinite(ref["npss"]) and ref["npss"] > 0.0
+    assert f"| real trials | {ref['foot_skating']:.3f} | {ref['jerk']:.1f} | {ref['npss']:.3f} |" in text
+    assert "bone error" not in text
+    assert (
+        f"| real trials (reference) | {ref['diagonal_mass']:.3f} | {ref['near_diagonal_mass']:.3f} |" in text
+    )

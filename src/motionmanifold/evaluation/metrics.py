@@ -3,12 +3,15 @@
 - foot skating: of the frame pairs in which a foot (its lowest joint) is within 5 cm of the ground
   in both frames, the share in which it slides faster than 0.5 m/s horizontally;
 - jerk: the mean norm of the third time derivative of the joint positions (m/s^3);
-- bone-length consistency: the largest relative deviation of a bone's length from the skeleton's;
 - NPSS (Gopalakrishnan et al. 2019): the power-spectrum similarity of two feature sequences, the
   earth mover's distance between their normalised spectra per feature, weighted by the reference's
   power (0 = identical spectra);
 - speed tracking: the relative error of the forward speed reached after a transition against the
   target trial's mean speed.
+
+There is no bone-length measure: every pose, real or synthesized, is decoded to joint rotations on
+the trial's fixed skeleton, so its bone lengths are the skeleton's by construction (FK rounding,
+1e-14) for every model, and a column that cannot differ between models tells nothing.
 """
 
 from __future__ import annotations
@@ -28,10 +31,9 @@ Array = NDArray[np.float64]
 class MotionQuality:
     foot_skating: float
     jerk: float
-    bone_error: float
 
     def as_dict(self) -> dict[str, float]:
-        return {"foot_skating": self.foot_skating, "jerk": self.jerk, "bone_error": self.bone_error}
+        return {"foot_skating": self.foot_skating, "jerk": self.jerk}
 
 
 def foot_skating(motion: Motion, height: float = 0.05, speed: float = 0.5) -> float:
@@ -59,21 +61,8 @@ def mean_jerk(motion: Motion) -> float:
     return float(np.linalg.norm(jerk, axis=-1).mean())
 
 
-def bone_error(motion: Motion) -> float:
-    pos = motion.joint_positions()
-    sk = motion.skeleton
-    worst = 0.0
-    for j, p in enumerate(sk.parents):
-        rest = float(np.linalg.norm(sk.offsets[j]))
-        if p < 0 or rest < 1e-9:
-            continue
-        length = np.linalg.norm(pos[:, j] - pos[:, p], axis=-1)
-        worst = max(worst, float(np.abs(length - rest).max() / rest))
-    return worst
-
-
 def motion_quality(motion: Motion) -> MotionQuality:
-    return MotionQuality(foot_skating(motion), mean_jerk(motion), bone_error(motion))
+    return MotionQuality(foot_skating(motion), mean_jerk(motion))
 
 
 def npss(reference: Array, candidate: Array) -> float:

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from ..dynamics.config import NetworkConfig
 from ..fileio import atomic_open, atomic_write_json
 from ..manifold.io import Manifold
 from ..provenance import provenance
@@ -42,6 +44,7 @@ def write_report(
     timings: Mapping[str, float],
     manifold: Manifold,
     reused: Sequence[str] = (),
+    network: NetworkConfig | None = None,
 ) -> Path:
     frames = manifold.frames
     names = frames.names
@@ -106,8 +109,11 @@ def write_report(
         "## Motion quality (beyond the paper)",
         "",
         "Foot skating: share of low-foot frame pairs (< 5 cm) sliding faster than 0.5 m/s. "
-        "Jerk: mean |d^3 p/dt^3| of the joints. Bone error: largest relative bone-length deviation. "
-        "NPSS against the imitated (initial) trial. GP variance: mean along the stabilization paths "
+        "Jerk: mean |d^3 p/dt^3| of the joints. "
+        "NPSS against the imitated (initial) trial; for the real trials, each trial's first half "
+        "against its second half (a trial against itself would be 0 by definition). "
+        "No bone-length column: poses are joint rotations on a fixed skeleton, so bone lengths "
+        "are exact for every model. GP variance: mean along the stabilization paths "
         "(eq. 4; PCA has none). Speed error: relative error of the forward speed over the last "
         "second of a transition against the target trial's speed.",
         "",
@@ -117,8 +123,7 @@ def write_report(
             "real trials",
             _f(reference["foot_skating"]),
             _f(reference["jerk"], 1),
-            _f(reference["bone_error"], 6),
-            "0",
+            _f(reference["npss"]),
             "-",
             "-",
             "-",
@@ -130,7 +135,6 @@ def write_report(
                 r.variant,
                 _f(r.foot_skating),
                 _f(r.jerk, 1),
-                _f(r.bone_error, 6),
                 _f(r.npss),
                 _f(r.variance, 4),
                 _f(r.speed_error),
@@ -142,7 +146,6 @@ def write_report(
             "model",
             "foot skating",
             "jerk (m/s^3)",
-            "bone error",
             "NPSS",
             "GP variance",
             "speed error",
@@ -172,6 +175,12 @@ def write_report(
         f"Training (paper recipe): {prof.train.as_dict()}",
         "",
         f"Training (tracking recipe): {prof.tracking.as_dict()}",
+        "",
+        f"Network (every variant; the variant field aside): {asdict(network or NetworkConfig())}",
+        "",
+        f"Stabilization experiment: {asdict(prof.stabilization)}",
+        "",
+        f"Transition experiment: {asdict(prof.transition)}",
         "",
         f"Versions: {prov['versions']}",
         "",

@@ -224,7 +224,9 @@ def reproduce(
             timings[f"figures 3 and 5 ({r})"] = time.perf_counter() - t0
     say("write the report")
     reference = _reference(frames)
-    path = write_report(out, prof, results, reference, labeller.sigma, timings, manifold, reused)
+    path = write_report(
+        out, prof, results, reference, labeller.sigma, timings, manifold, reused, opts.network
+    )
     return path
 
 
@@ -295,7 +297,6 @@ def _variant_result(
             transition=trans,
             foot_skating=float(np.nanmean([q.foot_skating for q in quality])),
             jerk=float(np.nanmean([q.jerk for q in quality])),
-            bone_error=float(np.max([q.bone_error for q in quality])),
             npss=float(np.nanmean(n_scores)),
             variance=float(
                 np.mean(ctx.latent.decoder.decode_variance(torch.as_tensor(stab.latents)).cpu().numpy())
@@ -306,10 +307,18 @@ def _variant_result(
 
 
 def _reference(frames: PoseFrames) -> dict[str, float]:
-    """The motion-quality measures of the real trials, the row every variant is read against."""
+    """The motion-quality measures of the real trials, the row every variant is read against.
+    NPSS of a trial against itself is 0 by definition; the real row's NPSS is instead each trial's
+    first half against its second half (mean over trials): how far real walking's spectrum drifts
+    within one trial, the level below which a synthesis cannot be told from the data."""
     q = [motion_quality(frames.decode_trial(n)) for n in frames.names]
-    return {
-        "foot_skating": float(np.nanmean([x.foot_skating for x in q])),
-        "jerk": float(np.nanmean([x.jerk for x in q])),
-        "bone_error": float(np.max([x.bone_error for x in q])),
-    }
+    halves = []
+    for lo, hi in zip(frames.bounds[:-1], frames.bounds[1:], strict=True):
+        h = (hi - lo) // 2
+        halves.append(npss(frames.Y[lo : lo + h], frames.Y[lo + h : lo + 2 * h]))
+    with np.errstate(all="ignore"):
+        return {
+            "foot_skating": float(np.nanmean([x.foot_skating for x in q])),
+            "jerk": float(np.nanmean([x.jerk for x in q])),
+            "npss": float(np.nanmean(halves)),
+        }

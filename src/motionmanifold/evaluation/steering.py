@@ -76,9 +76,9 @@ class GaitRelation:
 
 
 def stride_period(motion: Motion, shortest: float = 0.6, longest: float = 2.0) -> float:
-    """The stride period (s): the lag of the highest autocorrelation peak, between ``shortest`` and
-    ``longest`` seconds, of the feet's fore-aft separation (left foot minus right foot along the
-    heading), which swings through one cycle per stride.
+    """The stride period (s): the shortest lag, between ``shortest`` and ``longest`` seconds, whose
+    autocorrelation peak is within 80% of the highest, of the feet's fore-aft separation (left foot
+    minus right foot along the heading), which swings through one cycle per stride.
 
     Why not the foot contacts (features.contacts.gait_stats): a contact split by a 2-3 cm flicker
     of the foot's height adds a touch-down, and a stride of half the length: the real 07_04
@@ -103,9 +103,12 @@ def stride_period(motion: Motion, shortest: float = 0.6, longest: float = 2.0) -
     peaks = [k for k in lags if ac[k] >= ac[k - 1] and ac[k] >= ac[k + 1]]
     if not peaks:
         return float("nan")
-    best = max(peaks, key=lambda k: ac[k])
-    if ac[best] < 0.2:  # no periodic swing of the legs: not a gait
+    top = max(ac[k] for k in peaks)
+    if top < 0.2:  # no periodic swing of the legs: not a gait
         return float("nan")
+    # the shortest lag that is nearly as periodic as the best: a motion with period P also peaks
+    # at 2P, and on a long synthesis that peak can be a shade higher
+    best = min(k for k in peaks if ac[k] >= 0.8 * top)
     return float(best / motion.fps)
 
 

@@ -36,7 +36,6 @@ class VariantResult:
     transition: Transition
     foot_skating: float
     jerk: float
-    bone_error: float
     npss: float
     variance: float
     speed_error: float
@@ -54,7 +53,6 @@ class VariantResult:
             "area_r_q": t.area_r_q(),
             "foot_skating": self.foot_skating,
             "jerk": self.jerk,
-            "bone_error": self.bone_error,
             "npss": self.npss,
             "gp_variance": self.variance,
             "speed_error": self.speed_error,

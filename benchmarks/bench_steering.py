@@ -17,6 +17,9 @@ per recipe and variant:
   beside its ceiling: the real trials' own-label rate at the experiment's 10-frame windows;
 - the stabilization diagonal mass (Fig. 4) beside the real trials' reference.
 ``--quick`` shortens everything (a smoke run: 1,200 frames, a subset of pairs, fewer samples).
+``--unseen FILE`` (with RUN fitted with ``fit --exclude`` that trial): control by the file, held
+from frame 300 for --hold frames from every trial: its speed against the file's, and the MMD
+labels of the held windows against the two training trials nearest to it in speed.
 """
 
 from __future__ import annotations
@@ -27,7 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from motionmanifold.control.synthesis import SynthesisContext
+from motionmanifold.control.schedule import ControlSegment, Start
+from motionmanifold.control.synthesis import SynthesisConfig, SynthesisContext, synthesize
+from motionmanifold.control.targets import load_file_target
 from motionmanifold.dynamics.run import load_trained
 from motionmanifold.evaluation.experiments import (
     Stabilization,
@@ -83,6 +88,38 @@ def held_rows(label: str, h: HeldControl, real: RealGait, labeller: TrialLabelle
     return rows
 
 
+def unseen_rows(
+    ctx: SynthesisContext, real: RealGait, labeller: TrialLabeller, path: Path, hold: int
+) -> None:
+    target = load_file_target(path, ctx.latent.frames, ctx.latent.decoder, ctx.latent.X, ctx.n)
+    ctx.add_target(target)
+    if target.warning:
+        print(f"  warning: {target.warning}")
+    names = ctx.latent.frames.names
+    starts = [Start(trial=n, phase=0.3) for n in names]
+    plan = [[ControlSegment(300, hold, trial=target.name)] for _ in names]
+    s = synthesize(ctx, starts, plan, SynthesisConfig(frames=300 + hold))
+    nearest = set(np.argsort(np.abs(real.speeds - target.speed))[:2].tolist())
+    speeds, hits, total = [], 0, 0
+    for y in s.poses:
+        m = ctx.latent.frames.decode(y[300 + 90 :])
+        speeds.append(m.mean_forward_speed())
+        w = y[300 + 90 : 300 + hold]
+        n = len(w) // 40
+        labels = labeller.label(w[: n * 40].reshape(n, 40, -1))
+        hits += int(np.isin(labels, list(nearest)).sum())
+        total += n
+    v = np.array(speeds)
+    ok = np.abs(v - target.speed) <= 0.1 * target.speed
+    near = ", ".join(names[k] for k in sorted(nearest))
+    print(
+        f"{'unseen target ' + path.name:<26} file speed {target.speed:.2f} m/s; held speed "
+        f"{v.min():.2f}-{v.max():.2f} (median {np.median(v):.2f}), within 10% for {int(ok.sum())}/{len(v)} "
+        f"starts; 40-frame windows labelled {near} (nearest in speed): {hits / max(total, 1):.1%}  "
+        f"off-manifold frames {int(s.off_manifold.sum())}"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run", type=Path)
@@ -92,6 +129,7 @@ def main() -> None:
     ap.add_argument("--hold", type=int, default=600, help="frames of held target control")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--skip", nargs="*", default=[], help="parts to skip: own held released transition stab")
+    ap.add_argument("--unseen", type=Path, default=None, help="a motion file left out of RUN's fit")
     ap.add_argument(
         "--cross",
         action="store_true",
@@ -170,6 +208,8 @@ def main() -> None:
             text += f"chance {1 / K:.3f})  within one trial {near(st.ratios):.3f} "
             text += f"(real {near(st.reference):.3f})"
             print(f"{'stabilization (Fig. 4)':<26} {text}", flush=True)
+        if args.unseen is not None:
+            unseen_rows(ctx, real, labeller, args.unseen, args.hold)
         print(f"  ({time.perf_counter() - t0:.0f} s)")
 
 

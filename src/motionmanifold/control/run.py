@@ -61,7 +61,9 @@ def synthesize_run(opts: SynthesizeOptions) -> SynthesisReport:
     if opts.gif is not None:
         from ..viz.animation import animate
 
-        animate(motion, opts.gif, title=f"{opts.variant}: {describe(opts.start, opts.schedule)}")
+        animate(
+            motion, opts.gif, title=f"{opts.variant}, {opts.recipe}: {describe(opts.start, opts.schedule)}"
+        )
     gait = gait_stats(motion.joint_positions(), motion.skeleton, motion.fps)
     report = SynthesisReport(
         frames=motion.n_frames,

@@ -25,7 +25,7 @@ import torch
 from numpy.typing import NDArray
 
 from ..dynamics.data import FrameTables, history_index
-from ..dynamics.latent import LatentSpace
+from ..dynamics.latent import LatentSpace, PoseDecoder
 from ..dynamics.network import DYN
 from ..dynamics.rollout import stability
 from ..dynamics.run import TrainedDynamics
@@ -238,8 +238,7 @@ def synthesize(
         latents.append(frame.latent.clone())
         poses.append(frame.pose.clone())
     path = torch.stack(latents, dim=1).double()
-    with torch.inference_mode():
-        variance = ctx.latent.decoder.decode_variance(path).cpu().numpy()
+    variance = path_variance(ctx.latent.decoder, path)
     x = path.cpu().numpy()
     y = torch.stack(poses, dim=1).double().cpu().numpy()
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
@@ -248,6 +247,24 @@ def synthesize(
     limit = config.off_manifold * ctx.prior_variance if ctx.prior_variance > 0 else np.inf
     st = stability(path, variance, ctx.data_step, limit)
     return Synthesis(x, y, variance, variance > limit, control.astype(str), st.stable_frames)
+
+
+# latent points per call of the decoder's variance: each holds a (points x N) float64 kernel and a
+# solve of the same size, 2 x 20,000 x 2179 x 8 bytes = 0.7 GB on subject 07 (36 characters x 10,000
+# frames at once took 23 GB and were killed for memory)
+VARIANCE_CHUNK = 20_000
+
+
+def path_variance(decoder: PoseDecoder, path: torch.Tensor) -> Array:
+    """The GP variance (eq. 4) of every latent point of ``path`` (..., d), decoded in chunks."""
+    flat = path.reshape(-1, path.shape[-1])
+    with torch.inference_mode():
+        parts = [
+            decoder.decode_variance(flat[k : k + VARIANCE_CHUNK]).cpu()
+            for k in range(0, len(flat), VARIANCE_CHUNK)
+        ]
+    out = torch.cat(parts) if parts else torch.zeros(0, dtype=torch.float64)
+    return np.asarray(out.reshape(path.shape[:-1]).numpy(), dtype=np.float64)
 
 
 def _track_rows(

@@ -46,14 +46,21 @@ from motionmanifold.evaluation.experiments import (
 from motionmanifold.evaluation.steering import HeldControl, OwnGait, RealGait, held_control, own_gait
 
 
+def finite_mean(values: list[float]) -> float:
+    """The mean of the finite values (a stretch without a periodic leg swing has no stride), NaN if none."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else float("nan")
+
+
 def own_row(label: str, g: OwnGait, real: RealGait) -> str:
     K = len(real.names)
     speed_ok = int(np.sum(g.per_trial_error() <= 0.1))
     stride_ok = cadence_ok = 0
     for k in range(K):
         sel = np.flatnonzero(g.initial == k)
-        stride = np.nanmean([g.tail[i].stride for i in sel])
-        cadence = np.nanmean([g.tail[i].cadence for i in sel])
+        stride = finite_mean([g.tail[i].stride for i in sel])
+        cadence = finite_mean([g.tail[i].cadence for i in sel])
         ref = real.samples[k]
         stride_ok += int(abs(stride - ref.stride) <= 0.1 * ref.stride)
         cadence_ok += int(abs(cadence - ref.cadence) <= 0.1 * ref.cadence)

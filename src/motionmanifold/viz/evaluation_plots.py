@@ -19,11 +19,21 @@ def plot_heatmaps(matrices: Mapping[str, Array], names: Sequence[str], path: str
     speed order), side by side on one colour scale."""
     plt = pyplot()
     k = len(matrices)
+    # at most four a row: the reference and three variants per recipe stay readable
+    cols = min(k, 4)
+    rows = (k + cols - 1) // cols
     fig, axes = plt.subplots(
-        1, k, figsize=(4.8 * k, 4.4), dpi=110, squeeze=False, gridspec_kw={"wspace": 0.5}
+        rows,
+        cols,
+        figsize=(4.8 * cols, 4.4 * rows),
+        dpi=110,
+        squeeze=False,
+        gridspec_kw={"wspace": 0.5, "hspace": 0.6},
     )
+    for ax in axes.flat[k:]:
+        ax.set_axis_off()
     im = None
-    for ax, (label, r) in zip(axes[0], matrices.items(), strict=True):
+    for ax, (label, r) in zip(axes.flat, matrices.items(), strict=False):
         im = ax.imshow(r, cmap="viridis", vmin=0.0, vmax=1.0)
         ax.set_title(f"{label}\ndiagonal {np.mean(np.diag(r)):.2f}", fontsize=9)
         ax.set_xticks(range(len(names)), names, rotation=90, fontsize=6)
@@ -31,7 +41,7 @@ def plot_heatmaps(matrices: Mapping[str, Array], names: Sequence[str], path: str
         ax.set_xlabel("MMD label (slow to fast)", fontsize=8)
         ax.set_ylabel("initial trial", fontsize=8)
     if im is not None:
-        fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="ratio")
+        fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8, label="ratio")
     fig.suptitle("Stabilization: share of 40-frame windows per MMD label (cf. the paper's Fig. 4)")
     save_png(fig, path)
 

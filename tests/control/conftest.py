@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import torch
 
+from motionmanifold.control.controller import Controller
 from motionmanifold.dynamics.config import NetworkConfig, TrackingConfig, TrainConfig, recipe_config
 from motionmanifold.dynamics.run import TrainedDynamics, TrainOptions, load_trained, train_run
 from motionmanifold.manifold.io import Manifold, save_manifold
@@ -29,3 +32,20 @@ def trained_run(manifold: Manifold, tmp_path_factory: pytest.TempPathFactory) ->
 @pytest.fixture(scope="session")
 def trained(trained_run: Path) -> TrainedDynamics:
     return load_trained(trained_run)
+
+
+@pytest.fixture
+def spy() -> Iterator[list[tuple[torch.Tensor, torch.Tensor]]]:
+    """Every controller step's (target states or empty, the state the step starts from)."""
+    seen: list[tuple[torch.Tensor, torch.Tensor]] = []
+    original = Controller.step
+
+    def step(self: Controller, target=None, mask=None):  # type: ignore[no-untyped-def]
+        seen.append((target.states.clone() if target is not None else torch.empty(0), self.x.clone()))
+        return original(self, target, mask)
+
+    Controller.step = step  # type: ignore[method-assign]
+    try:
+        yield seen
+    finally:
+        Controller.step = original  # type: ignore[method-assign]

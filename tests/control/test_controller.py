@@ -1,7 +1,5 @@
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import numpy as np
 import pytest
 import torch
@@ -70,23 +68,6 @@ def test_synthesis_starts_at_the_start_and_labels_the_controls(ctx: SynthesisCon
     assert set(s.control[0, 20:30]) == {"07_12"} and set(s.control[0, 40:45]) == {"0,0,0"}
     assert set(s.control[0, :20]) == {""} and set(s.control[1]) == {""}
     assert np.all(np.isfinite(s.latents)) and np.all(s.variance >= 0)
-
-
-@pytest.fixture
-def spy() -> Iterator[list[tuple[torch.Tensor, torch.Tensor]]]:
-    """Every controller step's (target states or empty, the state the step starts from)."""
-    seen: list[tuple[torch.Tensor, torch.Tensor]] = []
-    original = Controller.step
-
-    def step(self: Controller, target=None, mask=None):  # type: ignore[no-untyped-def]
-        seen.append((target.states.clone() if target is not None else torch.empty(0), self.x.clone()))
-        return original(self, target, mask)
-
-    Controller.step = step  # type: ignore[method-assign]
-    try:
-        yield seen
-    finally:
-        Controller.step = original  # type: ignore[method-assign]
 
 
 def window_rows(ctx: SynthesisContext, seen: list[tuple[torch.Tensor, torch.Tensor]]) -> list[int]:

@@ -3,39 +3,18 @@ segments and ``default="hold"``."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import numpy as np
 import pytest
 import torch
 
-from motionmanifold.control.controller import Controller
 from motionmanifold.control.schedule import ControlSegment, Start, parse_control
 from motionmanifold.control.synthesis import SynthesisConfig, SynthesisContext, synthesize
 from motionmanifold.dynamics.run import TrainedDynamics
 from motionmanifold.errors import MotionManifoldError
 
 
-@pytest.fixture
-def spy() -> Iterator[list[tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]]]:
-    """Every controller step's (target states or empty, mask, state before the step)."""
-    seen: list[tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]] = []
-    original = Controller.step
-
-    def step(self: Controller, target=None, mask=None):  # type: ignore[no-untyped-def]
-        states = target.states.clone() if target is not None else torch.empty(0)
-        seen.append((states, None if mask is None else mask.clone(), self.x.clone()))
-        return original(self, target, mask)
-
-    Controller.step = step  # type: ignore[method-assign]
-    try:
-        yield seen
-    finally:
-        Controller.step = original  # type: ignore[method-assign]
-
-
 def test_tracking_recipe_aligns_each_window_to_the_nearest_row(
-    trained: TrainedDynamics, spy: list[tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]]
+    trained: TrainedDynamics, spy: list[tuple[torch.Tensor, torch.Tensor]]
 ) -> None:
     ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
     f = ctx.latent.frames
@@ -45,24 +24,24 @@ def test_tracking_recipe_aligns_each_window_to_the_nearest_row(
     )
     X = ctx.latent.X
     n = ctx.n
-    for states, _, x in spy[4:24]:  # the steps making frames 5..24
+    for states, x in spy[4:24]:  # the steps making frames 5..24
         # the window ends at 07_12's row nearest the state the step starts from (not its last row)
         d = np.linalg.norm(X[lo : hi - 1] - x[0].numpy(), axis=1)
         row = lo + int(np.argmin(d))
         expect = X[np.maximum(np.arange(row - n + 1, row + 1), lo)]
         assert np.allclose(states[0].numpy(), expect, atol=1e-6)
-    assert all(s.numel() == 0 for s, _, _ in spy[:4] + spy[24:])
+    assert all(s.numel() == 0 for s, _ in spy[:4] + spy[24:])
 
 
 def test_paper_recipe_keeps_its_open_loop_track(
-    trained: TrainedDynamics, spy: list[tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]]
+    trained: TrainedDynamics, spy: list[tuple[torch.Tensor, torch.Tensor]]
 ) -> None:
     ctx = SynthesisContext(trained.model, trained.latent, recipe="paper")
     synthesize(
         ctx, [Start(trial="07_04", phase=0.3)], [[ControlSegment(5, 6, trial="07_12")]], SynthesisConfig(12)
     )
     X = torch.as_tensor(ctx.latent.X, dtype=torch.float32)
-    rows = [int(torch.cdist(s[0, -1:], X).argmin()) for s, _, _ in spy[4:10]]
+    rows = [int(torch.cdist(s[0, -1:], X).argmin()) for s, _ in spy[4:10]]
     assert rows == list(range(rows[0], rows[0] + 6))  # one row on per step
 
 

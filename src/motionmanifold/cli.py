@@ -464,9 +464,6 @@ def reproduce(
     from .dynamics.config import RECIPES
 
     recipes = tuple(recipe) if recipe else RECIPES
-    for r in recipes:
-        if r not in RECIPES:
-            raise MotionManifoldError(f"--recipe must be one of {', '.join(RECIPES)}, got {r!r}")
     opts = ReproduceOptions(
         out=output,
         data=_data_dir(data, data_opt),

@@ -15,9 +15,9 @@ from ..features.contacts import gait_stats
 from ..fileio import atomic_write_json
 from ..mocap.bvh import write_bvh
 from ..provenance import provenance
-from .schedule import ControlSegment, Start
+from .schedule import ControlSegment, Start, is_file_target
 from .synthesis import Synthesis, SynthesisConfig, SynthesisContext, synthesize, to_motion
-from .targets import is_file_target, load_file_target
+from .targets import load_file_target
 
 
 @dataclass(frozen=True)

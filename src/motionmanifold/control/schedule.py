@@ -69,6 +69,14 @@ def _point(text: str, what: str) -> tuple[float, ...]:
     return values
 
 
+FILE_SUFFIXES = (".amc", ".bvh")
+
+
+def is_file_target(text: str) -> bool:
+    """Whether a control target names a motion file (see :mod:`.targets`)."""
+    return text.lower().endswith(FILE_SUFFIXES)
+
+
 def _looks_numeric(text: str) -> bool:
     return "," in text or text.lstrip("+-").replace(".", "", 1).replace("e", "", 1).isdigit()
 
@@ -96,7 +104,7 @@ def parse_control(text: str) -> ControlSegment:
     frame 100 on, until the next segment or the end."""
     head, colon, rest = text.partition(":")
     target, plus, count = rest.rpartition("+")
-    if not plus or rest.lower().endswith((".amc", ".bvh")):  # a file target's name may hold a "+"
+    if not plus or is_file_target(rest):  # a file target's name may hold a "+"
         target, plus, count = rest, "", ""
     if not colon or not target or (plus and not count):
         raise MotionManifoldError(
@@ -108,7 +116,7 @@ def parse_control(text: str) -> ControlSegment:
         raise MotionManifoldError(f"--control {text!r}: FRAME and COUNT must be whole numbers") from None
     if start < 1 or (n is not None and n < 1):
         raise MotionManifoldError(f"--control {text!r}: FRAME must be >= 1 and COUNT >= 1")
-    if _looks_numeric(target) and not target.lower().endswith((".amc", ".bvh")):
+    if _looks_numeric(target) and not is_file_target(target):
         return ControlSegment(start, n, point=_point(target, f"--control {text!r}"))
     return ControlSegment(start, n, trial=target)
 

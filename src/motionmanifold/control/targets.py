@@ -25,11 +25,6 @@ from ..mocap.convert import read_motion
 from .phase import stride_phase
 
 Array = NDArray[np.float64]
-SUFFIXES = (".amc", ".bvh")
-
-
-def is_file_target(text: str) -> bool:
-    return text.lower().endswith(SUFFIXES)
 
 
 @dataclass(frozen=True, eq=False)

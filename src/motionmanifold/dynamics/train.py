@@ -303,7 +303,6 @@ def _tracking_epoch(
         inputs = tables.perturbed(noise, decoder) if noise > 0 else tables
         sums = torch.zeros(3, dtype=torch.float64)
         n_batches = (tc.samples_per_epoch + cfg.batch_size - 1) // cfg.batch_size
-        count = 0
         for b in range(n_batches):
             size = min(cfg.batch_size, tc.samples_per_epoch - b * cfg.batch_size)
             samples = draw_samples(bounds, size, tc.warmup, net.n_control, tc, g, cfg.validation_fraction)
@@ -312,12 +311,11 @@ def _tracking_epoch(
             )
             _optimize(state, terms[0], epoch, tc.grad_clip)
             sums += torch.tensor([float(t.detach()) for t in terms], dtype=torch.float64) * size
-            count += size
             if batch_progress is not None:
                 batch_progress(b + 1, n_batches, float(terms[0].detach()))
         state.model.eval()
         with torch.no_grad():
             v = rollout_loss(state.model, decoder, tables, table, val, tc, cfg.pose_weight, scale, pose_scale)
-        return sums / count, float(v[0])
+        return sums / tc.samples_per_epoch, float(v[0])
 
     return epoch_fn

@@ -97,6 +97,11 @@ class ReproduceOptions:
     recipes: tuple[str, ...] = RECIPES  # each variant is trained and measured with each recipe
     network: NetworkConfig = field(default_factory=NetworkConfig)
 
+    def __post_init__(self) -> None:
+        for r in self.recipes:
+            if r not in RECIPES:
+                raise MotionManifoldError(f"--recipe must be one of {', '.join(RECIPES)}, got {r!r}")
+
 
 Stage = Callable[[str], None]
 # (variant, the epoch just done, epochs in all)

@@ -22,7 +22,7 @@ from motionmanifold.manifold.gplvm import (
     temporal_prior,
     temporal_prior_value,
 )
-from motionmanifold.manifold.kernels import RBFParams, rbf
+from motionmanifold.manifold.kernels import RBFParams, augmented_points, rbf, rbf_fused
 from motionmanifold.manifold.linalg import robust_cholesky
 from motionmanifold.manifold.settings import DEFAULT_JITTER
 
@@ -255,3 +255,28 @@ def test_temporal_prior_survives_collapsed_latents() -> None:
         assert value == pytest.approx(float(temporal_prior_value(X * scale, links, 2.0)))
         if scale == 1.0:
             torch.testing.assert_close(grad, auto)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_kernel_values_below_the_normal_floats_are_exactly_zero(dtype: torch.dtype) -> None:
+    """No denormal kernel value (they slow every operation reading them ~10x): what would fall
+    below the dtype's smallest normal float is 0, in rbf with and without autograd and in the
+    decoder's fused kernel, and both kernels agree elsewhere."""
+    tiny = torch.finfo(dtype).tiny
+    p = RBFParams(
+        torch.tensor(0.0, dtype=dtype),
+        torch.tensor([0.1, 0.2], dtype=dtype).log(),
+        torch.tensor(-4.0, dtype=dtype),
+    )
+    g = torch.Generator().manual_seed(0)
+    a = (torch.randn(50, 2, generator=g) * 5).to(dtype)
+    b = (torch.randn(70, 2, generator=g) * 5).to(dtype)
+    plain = rbf(a, b, p)
+    fused = rbf_fused(a, augmented_points(b, p), p)
+    grad = rbf(a.clone().requires_grad_(True), b, p).detach()
+    for k in (plain, fused, grad):
+        assert bool(((k == 0) | (k >= tiny)).all()), "denormal kernel values"
+        assert 0 < int((k == 0).sum()) < k.numel()  # far pairs underflow, near ones do not
+    tol = 1e-12 if dtype == torch.float64 else 1e-5
+    torch.testing.assert_close(fused, plain, atol=tol, rtol=tol)
+    torch.testing.assert_close(grad, plain, atol=0.0, rtol=0.0)

@@ -29,7 +29,7 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
-from .kernels import RBFParams, rbf
+from .kernels import RBFParams, augmented_points, rbf, rbf_fused
 from .linalg import condition_number, robust_cholesky, sparse_factors
 from .settings import CONDITION_WARNING, DEFAULT_JITTER, DTYPE, NEGATIVE_VARIANCE_TOLERANCE, JitterSettings
 
@@ -85,6 +85,7 @@ class GPDecoder(nn.Module):
         self.jitter = jitter
         self._W_full: torch.Tensor | None = None
         self._bias: torch.Tensor | None = None
+        self._Z_aug: torch.Tensor | None = None
 
     @classmethod
     def from_training(
@@ -128,7 +129,8 @@ class GPDecoder(nn.Module):
         return cls(Zt, W, L1, L2, p, cols, mean.to(X.device), used)
 
     def _apply(self, fn: Callable[..., torch.Tensor], recurse: bool = True) -> GPDecoder:
-        self._W_full = self._bias = None  # device or dtype changes: rebuild the cached matrices
+        # device or dtype changes: rebuild the cached matrices
+        self._W_full = self._bias = self._Z_aug = None
         before = {name: self._buffers[name] for name in _FLOAT64_BUFFERS}
         out: GPDecoder = super()._apply(fn, recurse)  # type: ignore[no-untyped-call]
         for name, old in before.items():
@@ -172,7 +174,12 @@ class GPDecoder(nn.Module):
             flat = x.reshape(-1, x.shape[-1])
             out = _KernelMean.apply(flat, self.Z, p.lengthscales, p.variance, self._W_full, self._bias)  # type: ignore[no-untyped-call]
             return out.reshape(*x.shape[:-1], -1)  # type: ignore[no-any-return]
-        k = rbf(x, self.Z, p)
+        if torch.is_grad_enabled() and any(t.requires_grad for t in (x, self.Z, p.log_lengthscales)):
+            k = rbf(x, self.Z, p)
+        else:
+            if self._Z_aug is None:
+                self._Z_aug = augmented_points(self.Z, p).contiguous()  # once, not at every call
+            k = rbf_fused(x.reshape(-1, x.shape[-1]), self._Z_aug, p).reshape(*x.shape[:-1], -1)
         return torch.addmm(self._bias, k.reshape(-1, k.shape[-1]), self._W_full).reshape(*k.shape[:-1], -1)
 
     @property

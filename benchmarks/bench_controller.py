@@ -1,95 +1,285 @@
-"""Streaming controller speed: frames per second for one character, and how many characters a
-batched controller steps at 60 Hz, with a profile of where a step's time goes.
+"""Streaming controller speed: frames per second for one character, how many characters a batched
+controller steps at 60 Hz, how far that is from the machine's matmul limit, and the options
+measured and not kept.
 
-    python benchmarks/bench_controller.py RUN [--variant full] [--steps 2000] [--batches 1 100 1000 2000]
+    python benchmarks/bench_controller.py RUN [--variant full] [--recipe paper] [--steps 2000]
+        [--batches 1 100 1000 2000] [--compile] [--sparse 256 1024] [--long 10000]
 
-RUN holds a fitted manifold and a trained DYN (`motionmanifold train RUN`). Every step is a full
-Algorithm-1 step under default control: DYN (Theta of the new state, Psi over the n control states,
-Phi, Omega) and the GP decoder's pose mean of the new state. Last, one ``--long``-frame synthesis
-from every trial: walking frames (before freezing or leaving the manifold), frames off the
-manifold, and the forward speed of the first and last 10 s against the trial's own.
+RUN holds a fitted manifold and a trained DYN. Every step is a full Algorithm-1 step under default
+control: Psi over the n control states (the character's own, from cached input projections), Phi,
+Omega, the GP decoder's pose mean of the new state, and Theta of it. Printed:
+
+1. the machine's measured matmul rate (float32 and float64), and the multiply-adds of one step per
+   character, layer by layer: the roofline is their time at that rate;
+2. ms per step, frames/s and multiples of real time (60 Hz) of the controller for every batch
+   size, with the float64 GP decoder (the default) and its float32 copy, and the roofline's share;
+3. side by side in the same run: the network's own step (``DYN.step``: nn.GRU for Psi and Phi,
+   Theta of all n control states at every step), which is what the controller computes;
+4. ``--compile``: the controller's step through ``torch.compile`` (inductor, C++ wrapper); needs a
+   C++ compiler and ~15 s per batch size to compile;
+5. ``--sparse M ...``: a sparse (DTC) decoder of M inducing points picked from the training latents
+   (farthest-point, in lengthscale units), with the fitted kernel: its pose error against the exact
+   decoder and its step time;
+6. a profile of the operators, and one ``--long``-frame synthesis from every trial.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch.profiler import ProfilerActivity, profile
 
-from motionmanifold.control import controller as controller_module
-from motionmanifold.control.controller import CACHED_PSI_BATCH as DEFAULT_THRESHOLD
 from motionmanifold.control.controller import Controller
 from motionmanifold.control.schedule import Start
 from motionmanifold.control.synthesis import SynthesisConfig, SynthesisContext, synthesize, to_motion
+from motionmanifold.dynamics.latent import PoseDecoder, decoder_in
+from motionmanifold.dynamics.network import DYN
 from motionmanifold.dynamics.run import load_trained
+from motionmanifold.manifold.decoder import GPDecoder
+from motionmanifold.manifold.gplvm import make_decoder
+
+DEVICE = torch.device("cpu")  # set by --device
 
 
-def per_step(controller: Controller, steps: int) -> float:
+def _sync() -> None:
+    if DEVICE.type == "cuda":
+        torch.cuda.synchronize()  # a GPU runs asynchronously: time what it did, not what was queued
+
+
+def per_step(step: Callable[[], object], steps: int) -> float:
     for _ in range(5):
-        controller.step()
+        step()
+    _sync()
     t0 = time.perf_counter()
     for _ in range(steps):
-        controller.step()
+        step()
+    _sync()
     return (time.perf_counter() - t0) / steps
 
 
+def matmul_rate(dtype: torch.dtype, m: int = 1000, k: int = 2048, n: int = 512) -> float:
+    """GFLOP/s of one (m x k) @ (k x n) product, best of a few."""
+    a, b = torch.randn(m, k, dtype=dtype, device=DEVICE), torch.randn(k, n, dtype=dtype, device=DEVICE)
+    best = min(per_step(lambda: a @ b, 10) for _ in range(3))
+    return 2.0 * m * k * n / best / 1e9
+
+
+def step_macs(model: DYN, decoder: PoseDecoder, d: int, D: int) -> dict[str, int]:
+    """Multiply-adds of one controller step for one character, by part."""
+    c = model.cfg
+    H, E, M, n, h2 = c.hidden, c.embed, c.mlp_hidden, c.n_control, c.hidden // 2
+    N = int(decoder.Z.shape[0]) if isinstance(decoder, GPDecoder) else d
+    return {
+        "Psi recurrence (n steps x 2 directions)": n * 2 * h2 * 3 * h2,
+        "Phi (2 GRU layers)": 3 * H * (E + H) + 3 * H * (H + H),
+        "Omega (attention + f_m)": 2 * n * H + 2 * H * M + M * d,
+        "decoder mean (kernel + k W)": N * d + N * D,
+        "Theta of the new state + Psi/Phi input projections": d * M + D * M + 2 * M * M + M * (E + 6 * h2),
+    }
+
+
+def sparse_decoder(decoder: GPDecoder, X: np.ndarray, Y: np.ndarray, M: int) -> GPDecoder:
+    """A DTC decoder of M training latents chosen farthest-point in lengthscale units."""
+    ls = decoder.params.lengthscales.detach().cpu().numpy()
+    s = X / ls
+    idx = [0]
+    dist = np.linalg.norm(s - s[0], axis=1)
+    for _ in range(M - 1):
+        i = int(dist.argmax())
+        idx.append(i)
+        dist = np.minimum(dist, np.linalg.norm(s - s[i], axis=1))
+    Xt = torch.as_tensor(X, dtype=torch.float64, device=DEVICE)
+    return make_decoder(Xt, Y, decoder.params, Xt[idx].clone())
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run", type=Path)
     ap.add_argument("--variant", default="full")
+    ap.add_argument("--recipe", default="paper")
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 10, 100, 500, 1000, 2000])
+    ap.add_argument("--device", default="cpu", help="cpu or cuda")
+    ap.add_argument("--compile", action="store_true", help="also measure the step through torch.compile")
+    ap.add_argument("--sparse", type=int, nargs="*", default=[256, 1024], help="inducing points to try")
     ap.add_argument(
         "--long", type=int, default=10_000, help="frames of the long default-control run (0: skip)"
     )
     args = ap.parse_args()
-    trained = load_trained(args.run, args.variant)
-    ctx = SynthesisContext(trained.model, trained.latent)
+    global DEVICE
+    DEVICE = torch.device(args.device)
+    trained = load_trained(args.run, args.variant, args.device, args.recipe)
+    ctx = SynthesisContext.for_trained(trained)
+    model, decoder = trained.model, trained.latent.decoder
     names = ctx.latent.frames.names
-    print(f"torch threads {torch.get_num_threads()}, n = {ctx.n}, N = {ctx.latent.X.shape[0]} frames")
+    d, D = trained.latent.dim, trained.latent.pose_dim
+    print(
+        f"torch {torch.__version__}, threads {torch.get_num_threads()}, n = {ctx.n}, "
+        f"N = {ctx.latent.X.shape[0]} frames, d = {d}, D = {D}"
+    )
+
+    def histories(b: int) -> torch.Tensor:
+        return torch.stack(
+            [ctx.history(Start(trial=names[k % len(names)], phase=(k * 0.137) % 1.0)) for k in range(b)]
+        )
+
+    rates = {dt: matmul_rate(dt) for dt in (torch.float32, torch.float64)}
+    print(
+        f"matmul rate: float32 {rates[torch.float32]:.0f} GFLOP/s, float64 {rates[torch.float64]:.0f} GFLOP/s"
+    )
+    macs = step_macs(model, decoder, d, D)
+    total = sum(macs.values())
+    print("multiply-adds per character and step:")
+    for part, v in macs.items():
+        print(f"  {part:<55} {v / 1e3:>8.1f} k")
+    print(f"  {'total':<55} {total / 1e3:>8.1f} k")
+    dec_macs = macs["decoder mean (kernel + k W)"]
+
+    def roofline(b: int, precision: str) -> float:
+        """Seconds per step at the measured matmul rates (the decoder in its precision)."""
+        dec_rate = rates[torch.float64 if precision == "float64" else torch.float32]
+        return 2 * b * ((total - dec_macs) / (rates[torch.float32] * 1e9) + dec_macs / (dec_rate * 1e9))
+
     for precision in ("float64", "float32"):
-        print(f"decoder {precision}:")
-        print(f"{'characters':>10} {'ms/step':>9} {'frames/s':>11} {'x real time (60 Hz)':>20}")
+        print(f"\ncontroller, decoder {precision}:")
+        head = ("characters", "ms/step", "frames/s", "x 60 Hz", "roofline ms", "share")
+        print(" ".join(f"{h:>{w}}" for h, w in zip(head, (10, 9, 10, 8, 12, 6), strict=True)))
         best = 0
         for b in args.batches:
-            starts = [Start(trial=names[k % len(names)], phase=(k * 0.137) % 1.0) for k in range(b)]
-            hist = torch.stack([ctx.history(s) for s in starts])
-            c = Controller(trained.model, trained.latent.decoder, hist, precision=precision)
-            sec = per_step(c, max(20, args.steps // b))
-            rate = b / sec
+            c = Controller(model, decoder, histories(b), precision=precision)
+            sec = per_step(c.step, max(20, args.steps // b))
             if sec <= 1 / 60:
                 best = max(best, b)
-            print(f"{b:>10} {sec * 1e3:>9.3f} {rate:>11.0f} {rate / 60:>20.1f}")
-        print(f"largest batch stepped at 60 Hz: {best} characters (of those tried)")
-    # Psi on cached input projections (the controller's choice from CACHED_PSI_BATCH on) vs nn.GRU
-    for b in (1, 10, 100, 1000):
-        hist = torch.stack([ctx.history(Start(trial=names[k % len(names)], phase=0.3)) for k in range(b)])
-        times = []
-        for threshold in (1, 10**9):
-            controller_module.CACHED_PSI_BATCH = threshold
-            times.append(
-                per_step(Controller(trained.model, trained.latent.decoder, hist), max(20, args.steps // b))
+            roof = roofline(b, precision)
+            print(
+                f"{b:>10} {sec * 1e3:>9.3f} {b / sec:>10.0f} {b / sec / 60:>8.1f} {roof * 1e3:>12.3f} "
+                f"{roof / sec:>6.0%}"
             )
-        controller_module.CACHED_PSI_BATCH = DEFAULT_THRESHOLD
+        print(f"largest batch stepped at 60 Hz: {best} characters (of those tried)")
+
+    print("\nside by side, decoder float64: the network's own step (DYN.step) vs the controller")
+    for b in sorted({1, max(args.batches) // 2 or 1}):
+        hist = histories(b)
+        ref = _network_stepper(model, decoder, hist)
+        t_ref = per_step(ref, max(20, args.steps // (4 * b)))
+        c = Controller(model, decoder, hist)
+        t_c = per_step(c.step, max(20, args.steps // (4 * b)))
         print(
-            f"{b:>5} characters: Psi cached {times[0] * 1e3:.3f} ms/step, nn.GRU {times[1] * 1e3:.3f} ms/step"
+            f"{b:>6} characters: DYN.step {t_ref * 1e3:.3f} ms/step, controller {t_c * 1e3:.3f} ms/step "
+            f"({t_ref / t_c:.1f}x)"
         )
+
+    if args.compile:
+        compiled(model, decoder, histories, sorted({1, max(args.batches)}), args.steps)
+    if args.sparse and isinstance(decoder, GPDecoder):
+        sparse(ctx, model, decoder, histories, args.sparse, max(args.batches), args.steps)
+
     for b in (1, max(args.batches)):
-        starts = [Start(trial=names[k % len(names)], phase=0.3) for k in range(b)]
-        c = Controller(trained.model, trained.latent.decoder, torch.stack([ctx.history(s) for s in starts]))
-        per_step(c, 5)
+        c = Controller(model, decoder, histories(b))
+        per_step(c.step, 5)
         with profile(activities=[ProfilerActivity.CPU]) as prof:
             for _ in range(20):
                 c.step()
-        print(f"profile, {b} character(s), 20 steps, top operators by self CPU time:")
+        print(f"\nprofile, {b} character(s), 20 steps, top operators by self CPU time:")
         print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=10))
 
     if args.long:
         long_run(ctx, args.long)
+
+
+def _network_stepper(model: DYN, decoder: PoseDecoder, hist: torch.Tensor) -> Callable[[], None]:
+    """Default control with the network's own step: Theta and Psi over the whole window each step."""
+    state: dict[str, torch.Tensor | None] = {"cx": hist.float(), "h": None}
+    state["cy"] = decoder.decode_mean(hist.double()).float()
+
+    def step() -> None:
+        with torch.inference_mode():
+            cx, cy = state["cx"], state["cy"]
+            assert cx is not None and cy is not None
+            x, h = model.step(cx[:, -1], cy[:, -1], cx, cy, state["h"])
+            y = decoder.decode_mean(x.double()).float()
+            state.update(
+                cx=torch.cat([cx[:, 1:], x[:, None]], 1), cy=torch.cat([cy[:, 1:], y[:, None]], 1), h=h
+            )
+
+    return step
+
+
+def compiled(
+    model: DYN, decoder: PoseDecoder, histories: Callable[[int], torch.Tensor], batches: list[int], steps: int
+) -> None:
+    """Controller(compile=True) against the plain controller, from the same histories."""
+    for precision in ("float64", "float32"):
+        for b in batches:
+            plain = Controller(model, decoder, histories(b), precision=precision)
+            fast = Controller(model, decoder, histories(b), precision=precision, compile=True)
+            t0 = time.perf_counter()
+            fast.step()
+            took = time.perf_counter() - t0
+            if fast._compiled is None:
+                print("torch.compile failed (see the warning above): nothing to measure")
+                return
+            plain.step()
+            err = max(float((fast.step().latent - plain.step().latent).abs().max()) for _ in range(30))
+            t_plain = per_step(plain.step, max(20, steps // b))
+            t_fast = per_step(fast.step, max(20, steps // b))
+            print(
+                f"compiled, decoder {precision}, {b:>5} characters: plain {t_plain * 1e3:.3f} ms, compiled "
+                f"{t_fast * 1e3:.3f} ms ({b / t_fast:.0f} frames/s, {t_plain / t_fast:.2f}x), first step "
+                f"(compiling) {took:.1f} s, largest latent difference over 30 steps {err:.1e}"
+            )
+
+
+def sparse(
+    ctx: SynthesisContext,
+    model: DYN,
+    decoder: GPDecoder,
+    histories: Callable[[int], torch.Tensor],
+    sizes: list[int],
+    batch: int,
+    steps: int,
+) -> None:
+    """Sparse decoders for synthesis: pose error against the exact decoder, and step time."""
+    f = ctx.latent.frames
+    X = np.asarray(ctx.latent.X)
+    Xt = torch.as_tensor(X, dtype=torch.float64, device=DEVICE)
+    exact = decoder.decode_mean(Xt).cpu().numpy()
+    ref_joints = _local_joints(ctx, exact)
+    print("\nsparse decoders (pose mean on the training latents against the exact decoder's):")
+    print(
+        f"{'M':>6} {'rms (std units)':>16} {'max':>7} {'joint err cm':>13} {'max cm':>7} "
+        f"{'ms/step B=1':>12} {f'ms/step B={batch}':>14}"
+    )
+    for M in sizes:
+        if M >= len(X):
+            continue
+        dec = sparse_decoder(decoder, X, f.Y, M)
+        y = dec.decode_mean(Xt).cpu().numpy()
+        joints = np.linalg.norm(_local_joints(ctx, y) - ref_joints, axis=-1) * 100
+        times = []
+        for b in (1, batch):
+            c = Controller(model, decoder_in(dec, "float32"), histories(b))
+            times.append(per_step(c.step, max(20, steps // b)))
+        err = y - exact
+        print(
+            f"{M:>6} {np.sqrt((err**2).mean()):>16.4f} {np.abs(err).max():>7.3f} {joints.mean():>13.2f} "
+            f"{joints.max():>7.2f} {times[0] * 1e3:>12.3f} {times[1] * 1e3:>14.3f}"
+        )
+
+
+def _local_joints(ctx: SynthesisContext, poses: np.ndarray) -> np.ndarray:
+    """Joint positions (N, J, 3) in metres of standardized poses, relative to the root, per trial."""
+    f = ctx.latent.frames
+    out = []
+    for lo, hi in zip(f.bounds[:-1], f.bounds[1:], strict=True):
+        p = f.decode(poses[lo:hi]).joint_positions()
+        out.append(p - p[:, :1])
+    return np.concatenate(out)
 
 
 def long_run(ctx: SynthesisContext, frames: int) -> None:
@@ -99,11 +289,9 @@ def long_run(ctx: SynthesisContext, frames: int) -> None:
     starts = [Start(trial=n, phase=0.3) for n in f.names]
     t0 = time.perf_counter()
     s = synthesize(ctx, starts, [[] for _ in starts], SynthesisConfig(frames=frames))
-    print(f"{frames} frames from each of {len(starts)} trials in {time.perf_counter() - t0:.1f} s")
-    print(
-        f"{'trial':<7} {'speed':>6} {'first 10 s':>10} {'last 10 s':>10} "
-        f"{'walking':>8} {'off':>5} {'finite':>6}"
-    )
+    print(f"\n{frames} frames from each of {len(starts)} trials in {time.perf_counter() - t0:.1f} s")
+    head = ("speed", "first 10 s", "last 10 s", "walking", "off", "finite")
+    print(f"{'trial':<7} " + " ".join(f"{h:>{w}}" for h, w in zip(head, (6, 10, 10, 8, 5, 6), strict=True)))
     for b, name in enumerate(f.names):
         m = to_motion(ctx, s, b)
         first = m.slice(0, min(600, m.n_frames)).mean_forward_speed()

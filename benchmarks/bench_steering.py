@@ -1,7 +1,7 @@
 """Does control steer? Every figure of the issue "Control that steers", for each recipe side by side.
 
     python benchmarks/bench_steering.py RUN [--recipes paper tracking] [--variants full]
-        [--frames 10000] [--hold 600] [--quick]
+        [--frames 10000] [--hold 600] [--quick] [--track-gain G]
 
 RUN holds a fitted manifold and the trained DYNs (`motionmanifold train RUN --recipe R`). Printed
 per recipe and variant:
@@ -16,6 +16,8 @@ per recipe and variant:
 - the paper's transition experiment (K = 100, C = 20, 400 samples) and the same with C = 120,
   beside its ceiling: the real trials' own-label rate at the experiment's 10-frame windows;
 - the stabilization diagonal mass (Fig. 4) beside the real trials' reference.
+``--track-gain G`` synthesizes with SynthesisConfig.track_gain = G (beyond the paper: every state
+under a trial's control pulled G of the way to that trial's next row).
 ``--quick`` shortens everything (a smoke run: 1,200 frames, a subset of pairs, fewer samples).
 ``--unseen FILE`` (with RUN fitted with ``fit --exclude`` that trial): control by the file, held
 from frame 300 for --hold frames from every trial: its speed against the file's, and the MMD
@@ -143,6 +145,12 @@ def main() -> None:
         help="also the paper-trained DYN under the tracking recipe's closed-loop track rule (which part of a "
         "difference is the training, which the rule)",
     )
+    ap.add_argument(
+        "--track-gain",
+        type=float,
+        default=0.0,
+        help="beyond the paper: pull each state this fraction of the way to the followed track's next row",
+    )
     args = ap.parse_args()
     frames = 1200 if args.quick else args.frames
     first = load_trained(args.run, args.variants[0], recipe=args.recipes[0])
@@ -181,23 +189,36 @@ def main() -> None:
         t0 = time.perf_counter()
         trained = load_trained(args.run, variant, recipe=recipe)
         ctx = SynthesisContext(trained.model, trained.latent, recipe=rule)
-        print(f"\n== {variant}, recipe {recipe}, track rule {rule} ({len(trained.log)} epochs)")
+        gain = f", track gain {args.track_gain:g}" if args.track_gain else ""
+        print(f"\n== {variant}, recipe {recipe}, track rule {rule}{gain} ({len(trained.log)} epochs)")
         if "own" not in args.skip:
             for default in ("own", "hold"):
-                g = own_gait(ctx, real, frames, phases=3, default=default, tail=min(600, frames // 2))
+                g = own_gait(
+                    ctx,
+                    real,
+                    frames,
+                    phases=3,
+                    default=default,
+                    tail=min(600, frames // 2),
+                    track_gain=args.track_gain,
+                )
                 print(own_row(f"own gait, default {default}", g, real), flush=True)
         if "held" not in args.skip:
-            h = held_control(ctx, real, switch=300, hold=args.hold, pairs=pairs)
+            h = held_control(ctx, real, switch=300, hold=args.hold, pairs=pairs, track_gain=args.track_gain)
             for row in held_rows("held target control", h, real, labeller):
                 print(row, flush=True)
         if "released" not in args.skip:
-            h = held_control(ctx, real, switch=300, hold=300, release=600, pairs=pairs)
+            h = held_control(
+                ctx, real, switch=300, hold=300, release=600, pairs=pairs, track_gain=args.track_gain
+            )
             for row in held_rows("held 300, then released", h, real, labeller):
                 print(row, flush=True)
         if "transition" not in args.skip:
             samples = 100 if args.quick else 400
             for c in (20, 120):
-                tr = transition(ctx, labeller, TransitionConfig(samples=samples, control=c))
+                tr = transition(
+                    ctx, labeller, TransitionConfig(samples=samples, control=c, track_gain=args.track_gain)
+                )
                 within = tr.r_q[tr.switch : tr.switch + 60]
                 kept = f"kept {tr.kept}/{samples} (ceiling share {ceiling10 * samples:.0f}, 80%: "
                 kept += f"{0.8 * ceiling10 * samples:.0f})"

@@ -379,6 +379,13 @@ def synthesize(
             "(keep following the last trial target, or the start trial)."
         ),
     ] = "own",
+    track_gain: Annotated[
+        float,
+        typer.Option(
+            help="Beyond the paper: while following a trial, move each new state this fraction of "
+            "the way to the trial's next state (0: DYN alone)."
+        ),
+    ] = 0.0,
     recipe: RecipeOpt = DEFAULT_RECIPE,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
 ) -> None:
@@ -388,7 +395,7 @@ def synthesize(
     from .control.synthesis import SynthesisConfig
 
     _check_device(device)
-    synthesis = SynthesisConfig(frames=frames, default=default)
+    synthesis = SynthesisConfig(frames=frames, default=default, track_gain=track_gain)
     if reset_every is not None:
         synthesis = dataclasses.replace(synthesis, reset_every=reset_every)
     opts = SynthesizeOptions(

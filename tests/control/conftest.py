@@ -40,9 +40,9 @@ def spy() -> Iterator[list[tuple[torch.Tensor, torch.Tensor]]]:
     seen: list[tuple[torch.Tensor, torch.Tensor]] = []
     original = Controller.step
 
-    def step(self: Controller, target=None, mask=None):  # type: ignore[no-untyped-def]
+    def step(self: Controller, target=None, mask=None, pull=None):  # type: ignore[no-untyped-def]
         seen.append((target.states.clone() if target is not None else torch.empty(0), self.x.clone()))
-        return original(self, target, mask)
+        return original(self, target, mask, pull)
 
     Controller.step = step  # type: ignore[method-assign]
     try:

@@ -82,3 +82,31 @@ def test_open_ended_segment_in_synthesis(trained: TrainedDynamics) -> None:
     assert set(s.control[0, 10:30]) == {"07_12"} and set(s.control[0, 30:]) == {"07_04"}
     with pytest.raises(MotionManifoldError, match="--default"):
         SynthesisConfig(default="sometimes")
+
+
+@pytest.mark.parametrize("gain", [0.4, 1.0])
+def test_track_gain_pulls_each_state_toward_the_tracks_next_row(
+    trained: TrainedDynamics, gain: float
+) -> None:
+    """Under a trial target each new state is DYN's prediction moved ``gain`` of the way to the
+    successor of its window's last row: with gain 1 the frames are that trial's rows, one after
+    another; outside the segment nothing changes."""
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    f = ctx.latent.frames
+    lo, hi = f.bounds[1], f.bounds[2]  # 07_12
+    start, plan = [Start(trial="07_04", phase=0.3)], [[ControlSegment(5, 20, trial="07_12")]]
+    free = synthesize(ctx, start, plan, SynthesisConfig(30))
+    pulled = synthesize(ctx, start, plan, SynthesisConfig(30, track_gain=gain))
+    X = ctx.latent.X
+    np.testing.assert_allclose(pulled.latents[0, :5], free.latents[0, :5], atol=1e-6)
+    assert not np.allclose(pulled.latents[0, 5:25], free.latents[0, 5:25], atol=1e-3)
+    if gain == 1.0:
+        for k in range(5, 25):
+            # the row the step's window ended at: 07_12's nearest (with a successor) to frame k - 1
+            row = lo + int(np.argmin(np.linalg.norm(X[lo : hi - 1] - pulled.latents[0, k - 1], axis=1)))
+            np.testing.assert_allclose(pulled.latents[0, k], X[row + 1], atol=1e-5)
+
+
+def test_track_gain_out_of_range_is_refused() -> None:
+    with pytest.raises(MotionManifoldError, match="--track-gain must be in"):
+        SynthesisConfig(track_gain=1.5)

@@ -217,14 +217,3 @@ def test_train_cli_bad_input(run_dir: Path) -> None:
         r = cli(str(run_dir), "--recipe", recipe, "--resume", "--epochs", "1")
         assert r.returncode == 2 and "checkpoint" in r.stderr and "Traceback" not in r.stderr
         assert str(folder) in r.stderr
-
-
-def test_psi_from_cached_projections_equals_the_gru() -> None:
-    torch.manual_seed(3)
-    model = DYN(3, 7, SMALL).eval()
-    e = torch.randn(5, 4, SMALL.n_control, SMALL.embed)
-    with torch.no_grad():
-        ref = model.control_keys(e)
-        ours = model.control_keys_from_inputs(model.psi_inputs(e))
-    assert ours.shape == ref.shape
-    torch.testing.assert_close(ours, ref, atol=1e-6, rtol=1e-5)

@@ -109,6 +109,15 @@ def test_rollout_loss_rewards_following_the_track(latent: LatentSpace) -> None:
     assert float(perfect[1]) < 1e-6
     assert float(perfect[2]) < 0.2 * float(untrained[2])
     assert float(untrained[0]) > 10 * float(perfect[0]) + 1.0
+    # the pose step term: the oracle's poses move as the data's (up to the reconstruction error),
+    # the untrained network's do not
+    stepped = replace(QUICK, pose_step_weight=1.0)
+    args_p = (tables, table, s, stepped, 0.1, median_step(latent), median_pose_step(latent))
+    with torch.no_grad():
+        untrained_p, perfect_p = rollout_loss(model, dec, *args_p), rollout_loss(oracle, dec, *args_p)
+    added_untrained = float(untrained_p[0] - untrained[0])
+    added_perfect = float(perfect_p[0] - perfect[0])
+    assert 0.0 <= added_perfect < 0.2 * added_untrained
 
 
 def test_tracking_training_learns_and_resumes_exactly(latent: LatentSpace, tmp_path: Path) -> None:

@@ -1,10 +1,11 @@
 """A streaming controller: Algorithm 1 one frame at a time, for one character or a batch of them.
 
-Each character carries its n most recent latent states, their Theta embeddings (computed once,
-when a state is made; the embedding of a state never changes), Phi's hidden state and its current
-latent state. A step takes a :class:`ControlContext` (target control) or none (default control:
-the character's own n most recent states, Algorithm 1 line 4), predicts X_{t+1} with DYN and
-decodes the pose F(X_{t+1}) (line 9).
+Each character carries Psi's input projections of its n most recent latent states (computed once,
+when a state is made: they depend on the state alone), the Theta embedding of its current state,
+Phi's hidden state and its current latent state; the step is that of dynamics/streaming.py, the
+same at every batch size. A step takes a :class:`ControlContext` (target control) or none
+(default control: the character's own n most recent states, Algorithm 1 line 4), predicts X_{t+1}
+with DYN and decodes the pose F(X_{t+1}) (line 9).
 
 DYN was trained on windows of T frames, its GRU state never older than T steps; ``reset_every``
 re-derives the hidden state from the current control context every so many steps, so that a long
@@ -13,22 +14,26 @@ synthesis keeps the GRU in the regime it was trained in (0 = never).
 
 from __future__ import annotations
 
+import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 
 from ..dynamics.latent import PoseDecoder, decoder_in
 from ..dynamics.network import DYN
+from ..dynamics.streaming import StreamingDYN
 from ..errors import MotionManifoldError
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, eq=False)
 class ControlContext:
-    """Control states X^c (B, n, d), their Theta embeddings (B, n, E) and Psi's input projections
-    of those (B, n, 2, 3H/2)."""
+    """Control states X^c (B, n, d) and Psi's input projections of their Theta embeddings
+    (B, n, 2, 2H) (see dynamics/streaming.py)."""
 
     states: torch.Tensor
-    embedded: torch.Tensor
     projected: torch.Tensor
 
 
@@ -40,10 +45,6 @@ class Frame:
     pose: torch.Tensor
 
 
-# from this many characters on, Psi runs on cached input projections (fewer flops, more small ops)
-CACHED_PSI_BATCH = 32
-
-
 class Controller:
     def __init__(
         self,
@@ -52,10 +53,14 @@ class Controller:
         history: torch.Tensor,
         reset_every: int = 0,
         precision: str = "float64",
+        compile: bool = False,
     ) -> None:
         """``history``: the n most recent latent states (B, n, d) of B characters, or (n, d) of one.
         ``precision``: of the decoder F; "float32" decodes with a float32 copy of it (faster,
-        poses within ~0.002 standardized units of float64's)."""
+        poses within ~0.002 standardized units of float64's). ``compile``: run the step through
+        ``torch.compile`` (about twice as fast for one character on a CPU; needs a C++ compiler
+        and ~15 s to compile per batch size; falls back to the plain step, with a warning, where
+        compiling fails; benchmarks/bench_controller.py)."""
         if history.ndim == 2:
             history = history.unsqueeze(0)
         n = model.cfg.n_control
@@ -70,27 +75,38 @@ class Controller:
         if precision not in ("float32", "float64"):
             raise MotionManifoldError(f"precision must be float32 or float64, got {precision!r}")
         self.model = model.eval()
-        self.decoder = decoder_in(decoder, precision)
-        self.reset_every = reset_every
         self.device = next(model.parameters()).device
+        self.net = StreamingDYN(model, decoder_in(decoder, precision))
+        self.reset_every = reset_every
         with torch.inference_mode():
-            states = history.to(self.device, torch.float32)
-            poses = self.decode(states)
-            self._states = states
-            self._embedded = model.theta(states, poses)
-            self._projected = model.psi_inputs(self._embedded)
-        self.x = states[:, -1]
-        self.pose = poses[:, -1]
+            states = history.to(self.device, torch.float32).clone()  # an inference tensor, as steps make
+            B, _, d = states.shape
+            flat = states.reshape(B * n, d)
+            poses = self.net.decode(flat)
+            gi = self.net.embed(flat, poses)[1]
+            # the own history's Psi input projections, time-major, each written twice (at slot k
+            # and k + n) so that the n latest are always one contiguous view (see _window)
+            window = gi.reshape(B, n, *gi.shape[1:]).transpose(0, 1)
+            self._ring = torch.cat([window, window]).contiguous()
+            self._count = n
+            self.x = states[:, -1].clone(memory_format=torch.contiguous_format)
+            self.pose = poses.reshape(B, n, -1)[:, -1]
+            # Theta of the current state, Phi's input, made as every step makes it (same strides:
+            # a compiled step would recompile for others)
+            self._e = self.net.embed(self.x, self.pose)[0]
         self._h: torch.Tensor | None = None
         self.steps = 0
+        self._compiled: Callable[..., tuple[torch.Tensor, ...]] | None = None
+        if compile:
+            self._compiled = torch.compile(self._advance, dynamic=False, options={"cpp_wrapper": True})
 
     @property
     def batch(self) -> int:
-        return int(self._states.shape[0])
+        return int(self.x.shape[0])
 
     def decode(self, x: torch.Tensor) -> torch.Tensor:
         # the decoder computes in its own precision (it casts x), the network in float32
-        return self.decoder.decode_mean(x).to(torch.float32)
+        return self.net.decode(x)
 
     def embed(self, states: torch.Tensor) -> ControlContext:
         """A control context from latent states (B, n, d), (n, d) (shared by all) or (d,) (repeated)."""
@@ -100,38 +116,76 @@ class Controller:
             s = s.expand(n, -1)
         if s.ndim == 2:
             s = s.expand(self.batch, -1, -1)
-        if s.shape[1:] != (n, self._states.shape[-1]) or s.shape[0] != self.batch:
+        if s.shape[1:] != (n, self.x.shape[-1]) or s.shape[0] != self.batch:
             raise MotionManifoldError(f"control states must be (B, {n}, d), got {tuple(states.shape)}")
         with torch.inference_mode():
-            e = self.model.theta(s, self.decode(s))
-            return ControlContext(s, e, self.model.psi_inputs(e))
+            return ControlContext(s, self.net.embed_window(s))
 
-    def step(self, target: ControlContext | None = None, mask: torch.Tensor | None = None) -> Frame:
+    def _window(self) -> torch.Tensor:
+        """Psi input projections of the n latest own states, oldest first (n, B, 2, 2H)."""
+        start = self._count % self.net.n
+        return self._ring[start : start + self.net.n]
+
+    def step(
+        self,
+        target: ControlContext | None = None,
+        mask: torch.Tensor | None = None,
+        pull: tuple[torch.Tensor, torch.Tensor] | None = None,
+    ) -> Frame:
         """One frame for every character. With ``mask`` (B,) bool, only the masked characters take
-        ``target``; the others stay under default control."""
-        m = self.model
+        ``target``; the others stay under default control. ``pull`` = (goals (B, d), gains (B,)):
+        each new state moves that fraction of the way to its goal before it is decoded (0: DYN's
+        own prediction; see SynthesisConfig.track_gain)."""
+        net = self.net
         with torch.inference_mode():
-            e_c, p_c = self._embedded, self._projected
-            if target is not None:
-                if mask is None:
-                    e_c, p_c = target.embedded, target.projected
-                else:
-                    e_c = torch.where(mask[:, None, None], target.embedded, e_c)
-                    p_c = torch.where(mask[:, None, None, None], target.projected, p_c)
-            if self.batch >= CACHED_PSI_BATCH:
-                keys = m.control_keys_from_inputs(p_c)
+            if pull is None:
+                goal, gain = self.x, self.x.new_zeros(self.batch, 1)
             else:
-                keys = m.control_keys(e_c)
+                goal = pull[0].to(self.device, torch.float32)
+                gain = pull[1].to(self.device, torch.float32).reshape(-1, 1)
+            window = self._window()
+            if target is not None:
+                theirs = target.projected.transpose(0, 1)
+                window = theirs if mask is None else torch.where(mask[None, :, None, None], theirs, window)
             if self._h is None or (self.reset_every and self.steps % self.reset_every == 0):
-                self._h = m.initial_state(keys)
-            # Theta of the current state is the newest entry of the own history
-            q, self._h = m.phi(self._embedded[:, -1:], self._h)
-            x = m.head(q[:, 0], keys, self.x)
-            pose = self.decode(x)
-            e = m.theta(x, pose)
-            self._states = torch.cat([self._states[:, 1:], x[:, None]], dim=1)
-            self._embedded = torch.cat([self._embedded[:, 1:], e[:, None]], dim=1)
-            self._projected = torch.cat([self._projected[:, 1:], m.psi_inputs(e)[:, None]], dim=1)
+                self._h = net.initial_state(net.keys(window))
+            x, self._h, pose, self._e, gi = self._run(window, goal, gain)
+            slot = self._count % net.n
+            self._ring[slot] = gi
+            self._ring[slot + net.n] = gi
+            self._count += 1
         self.x, self.pose = x, pose
         self.steps += 1
         return Frame(x, pose)
+
+    def _advance(
+        self,
+        x: torch.Tensor,
+        e: torch.Tensor,
+        h: torch.Tensor,
+        window: torch.Tensor,
+        goal: torch.Tensor,
+        gain: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The step proper, a pure function (what ``compile`` compiles): state, its embedding,
+        Phi's state, the control window and the pull -> X_{t+1}, Phi's state, pose, embedding,
+        projections."""
+        net = self.net
+        x, h = net.advance(x, e, h, net.keys(window))
+        x = torch.lerp(x, goal, gain)
+        pose = net.decode(x)
+        e, gi = net.embed(x, pose)
+        return x, h, pose, e, gi
+
+    def _run(self, window: torch.Tensor, goal: torch.Tensor, gain: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        assert self._h is not None
+        if self._compiled is not None:
+            try:
+                # contiguous: a target's window is a transposed view, and other strides recompile
+                return self._compiled(self.x, self._e, self._h, window.contiguous(), goal.contiguous(), gain)
+            except Exception as e:  # no C++ compiler, an unsupported operator, ...
+                log.warning(
+                    "controller: torch.compile failed (%s); stepping without it", str(e).splitlines()[0]
+                )
+                self._compiled = None
+        return self._advance(self.x, self._e, self._h, window, goal, gain)

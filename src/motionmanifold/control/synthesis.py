@@ -29,6 +29,7 @@ from ..dynamics.latent import LatentSpace, PoseDecoder
 from ..dynamics.network import DYN
 from ..dynamics.rollout import stability
 from ..dynamics.run import TrainedDynamics
+from ..dynamics.streaming import StreamingDYN
 from ..dynamics.tracking import TrackTable
 from ..dynamics.train import median_step
 from ..errors import MotionManifoldError
@@ -50,8 +51,14 @@ class SynthesisConfig:
     reset_every: int = 0  # see Controller
     off_manifold: float = 0.5  # GP variance above this fraction of the prior variance is off the manifold
     default: str = "own"  # default control: "own" latest states (the paper) or "hold" the last trial
+    # beyond the paper: a character following a trial's track moves this fraction of the way from
+    # DYN's prediction to the track's next state (the successor of the window's last row) before
+    # its pose is decoded; 0 is DYN alone (benchmarks/bench_steering.py --track-gain)
+    track_gain: float = 0.0
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.track_gain <= 1.0:
+            raise MotionManifoldError(f"--track-gain must be in [0, 1], got {self.track_gain}")
         if self.frames < 2:
             raise MotionManifoldError(f"--frames must be >= 2, got {self.frames}")
         if self.default not in DEFAULT_MODES:
@@ -80,8 +87,8 @@ class Synthesis:
 class SynthesisContext:
     """What synthesis needs besides the network: the latent space, its decoder, and the control
     tracks: every training trial, and any target file added with :meth:`add_target` after them,
-    with their rows' latents (``track_X``), Theta embeddings and Psi input projections (target
-    control looks them up instead of re-embedding) and gait phases."""
+    with their rows' latents (``track_X``) and Psi input projections (target control looks them
+    up instead of re-embedding) and gait phases."""
 
     def __init__(
         self, model: DYN, latent: LatentSpace, phases: GaitPhases | None = None, recipe: str = "paper"
@@ -93,9 +100,9 @@ class SynthesisContext:
         self.device = next(model.parameters()).device
         tables = FrameTables.build(latent, self.device)
         self.X = tables.X
+        self.net = StreamingDYN(model, latent.decoder)
         with torch.inference_mode():
-            self.embedded = model.theta(tables.X, tables.FX_in)
-            self.projected = model.psi_inputs(self.embedded)
+            self.projected = self.net.embed(tables.X, tables.FX_in)[1]
             far = torch.full((1, latent.dim), 1e3, dtype=torch.float64, device=self.device)
             self.prior_variance = float(latent.decoder.decode_variance(far)[0])
         self.data_step = median_step(latent)
@@ -119,9 +126,7 @@ class SynthesisContext:
             )
         x = torch.as_tensor(target.latents, dtype=torch.float32, device=self.device)
         with torch.inference_mode():
-            e = self.model.theta(x, self.latent.decoder.decode_mean(x.double()).float())
-            self.embedded = torch.cat([self.embedded, e])
-            self.projected = torch.cat([self.projected, self.model.psi_inputs(e)])
+            self.projected = torch.cat([self.projected, self.net.embed_window(x)])
         self.track_X = torch.cat([self.track_X, x])
         bounds = (*self.phases.bounds, self.phases.bounds[-1] + len(x))
         phase = target.phase if target.phase is not None else np.zeros(len(x))
@@ -211,6 +216,7 @@ def synthesize(
                 control[b, k] = f"hold {ctx.track_names[track_of[b, k]]}"
         target: ControlContext | None = None
         mask: torch.Tensor | None = None
+        pull: tuple[torch.Tensor, torch.Tensor] | None = None
         if on_track or use_point:
             idx = np.zeros((B, n), dtype=np.int64)
             if on_track:
@@ -220,21 +226,29 @@ def synthesize(
                 for b in on_track:
                     idx[b] = ctx.tracks.history[int(rows[b])].cpu().numpy()
             it = torch.as_tensor(idx, device=ctx.device)
-            states, embedded, projected = ctx.track_X[it], ctx.embedded[it], ctx.projected[it]
+            states, projected = ctx.track_X[it], ctx.projected[it]
             for b in use_point:
                 key = (b, int(seg_of[b, k]))
                 if key not in points:
                     p = plans[b][seg_of[b, k]].point or ()
                     one = controller.embed(torch.as_tensor(p, dtype=torch.float32))
-                    points[key] = ControlContext(one.states[b], one.embedded[b], one.projected[b])
+                    points[key] = ControlContext(one.states[b], one.projected[b])
                 pk = points[key]
-                states[b], embedded[b], projected[b] = pk.states, pk.embedded, pk.projected
-            target = ControlContext(states, embedded, projected)
+                states[b], projected[b] = pk.states, pk.projected
+            target = ControlContext(states, projected)
+            if on_track and config.track_gain > 0:
+                gains = np.zeros(B)
+                gains[on_track] = config.track_gain
+                hi = np.asarray(ctx.phases.bounds)[track_of[:, k] + 1] - 1  # last row of each track
+                goal_rows = np.minimum(rows + 1, hi)
+                goal_rows[gains == 0] = 0
+                goals = ctx.track_X[torch.as_tensor(goal_rows, device=ctx.device)]
+                pull = (goals, torch.as_tensor(gains, device=ctx.device))
             if len(on_track) + len(use_point) < B:
                 on = np.zeros(B, dtype=bool)
                 on[on_track + use_point] = True
                 mask = torch.as_tensor(on, device=ctx.device)
-        frame = controller.step(target, mask)
+        frame = controller.step(target, mask, pull)
         latents.append(frame.latent.clone())
         poses.append(frame.pose.clone())
     path = torch.stack(latents, dim=1).double()

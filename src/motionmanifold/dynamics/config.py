@@ -44,6 +44,11 @@ class TrackingConfig:
     horizon: int = 40  # rollout steps per sample
     settle: int = 30  # frames over which a pseudo-transition's position terms ramp in
     step_weight: float = 1.0  # weight of the step term against the latent term
+    # weight of a pose step term (the pose change against the track's, in median pose steps). Off:
+    # at 1.0 the poses jumped less (largest change 0.23 m against 0.31) but held control settled
+    # less often (75% against 80% within 90 frames) and stride + cadence matched less (19% against
+    # 31%); benchmarks/bench_steering.py
+    pose_step_weight: float = 0.0
     transition_share: float = 0.4  # samples controlled by another trial's track
     default_share: float = 0.3  # samples under default control (own history); the rest hold
     samples_per_epoch: int = 2048
@@ -56,6 +61,8 @@ class TrackingConfig:
             self.transition_share + self.default_share > 1.0
         ):
             raise MotionManifoldError("tracking: transition and default shares must be >= 0 and sum to <= 1")
+        if self.step_weight < 0 or self.pose_step_weight < 0:
+            raise MotionManifoldError("tracking: step weights must be >= 0")
         if self.samples_per_epoch < 1 or self.grad_clip <= 0:
             raise MotionManifoldError("tracking: samples per epoch must be >= 1 and grad_clip > 0")
 

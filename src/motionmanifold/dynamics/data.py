@@ -73,9 +73,10 @@ class FrameTables:
 
     @classmethod
     def build(cls, latent: LatentSpace, device: torch.device) -> FrameTables:
-        X64 = torch.as_tensor(latent.X, dtype=torch.float64)
+        # decoded where the decoder lives (LatentSpace keeps it on the manifold's device)
+        X64 = torch.as_tensor(latent.X, dtype=torch.float64, device=device)
         FX = decode_all(latent.decoder, X64)
-        X = X64.float().to(device)
+        X = X64.float()
         return cls(X, torch.as_tensor(latent.frames.Y).float().to(device), X, FX.float().to(device))
 
     def perturbed(self, std: float, decoder: PoseDecoder) -> FrameTables:

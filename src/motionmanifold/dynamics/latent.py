@@ -85,4 +85,6 @@ class LatentSpace:
         if kind == "gplvm":
             return cls("gplvm", manifold.X, manifold.frames, manifold.decoder)
         scores, loadings, mean = pca(manifold.frames.Y, manifold.X.shape[1])
-        return cls("pca", scores, manifold.frames, LinearDecoder(loadings, mean))
+        # on the device of the GPLVM's decoder, as every consumer of a latent space expects
+        linear = LinearDecoder(loadings, mean).to(manifold.decoder.Z.device)
+        return cls("pca", scores, manifold.frames, linear)

@@ -61,46 +61,6 @@ class DYN(nn.Module):
         out: torch.Tensor = self.psi(e.reshape(-1, *e.shape[-2:]))[0]
         return out.reshape(*e.shape[:-2], *out.shape[-2:])
 
-    def psi_inputs(self, e: torch.Tensor) -> torch.Tensor:
-        """Psi's input projections W_ih e + b_ih of embedded states (..., E) -> (..., 2, 3H/2), one
-        row per direction. They depend on a state alone: a streaming controller projects each new
-        state once instead of all n states of the history at every step."""
-        g = self.psi
-        w = torch.stack(
-            [g.get_parameter("weight_ih_l0"), g.get_parameter("weight_ih_l0_reverse")]
-        )  # (2, 3H', E)
-        b = torch.stack([g.get_parameter("bias_ih_l0"), g.get_parameter("bias_ih_l0_reverse")])
-        return torch.einsum("...e,dge->...dg", e, w) + b
-
-    def control_keys_from_inputs(self, gi: torch.Tensor) -> torch.Tensor:
-        """Psi's recurrence over projected histories (..., n, 2, 3H') -> keys (..., n, H): the same
-        values as :meth:`control_keys` (PyTorch's GRU equations, gates r, z, n), both directions
-        stepped together."""
-        g = self.psi
-        n, hh = gi.shape[-3], g.hidden_size
-        lead = gi.shape[:-3]
-        gi = gi.reshape(-1, n, 2, 3 * hh)
-        # (n, 2, M, 3H'), the reverse direction read back to front
-        steps = torch.stack([gi[:, :, 0], gi[:, :, 1].flip(1)], dim=2).permute(1, 2, 0, 3)
-        w_hh = torch.stack(
-            [g.get_parameter("weight_hh_l0"), g.get_parameter("weight_hh_l0_reverse")]
-        ).transpose(1, 2)  # (2, H', 3H')
-        b_hh = torch.stack([g.get_parameter("bias_hh_l0"), g.get_parameter("bias_hh_l0_reverse")]).unsqueeze(
-            1
-        )  # (2, 1, 3H')
-        h = gi.new_zeros(2, gi.shape[0], hh)
-        outs = []
-        for t in range(n):
-            gh = torch.baddbmm(b_hh, h, w_hh)
-            x_t = steps[t]
-            rz = torch.sigmoid(x_t[..., : 2 * hh] + gh[..., : 2 * hh])
-            r, z = rz[..., :hh], rz[..., hh:]
-            cand = torch.tanh(x_t[..., 2 * hh :] + r * gh[..., 2 * hh :])
-            h = cand + z * (h - cand)
-            outs.append(h)
-        out = torch.stack(outs, dim=2)  # (2, M, n, H')
-        return torch.cat([out[0], out[1].flip(1)], dim=-1).reshape(*lead, n, 2 * hh)
-
     def initial_state(self, keys: torch.Tensor) -> torch.Tensor:
         """h_0 of Phi's two layers from the control context (B, n, H) -> (2, B, H)."""
         h0 = torch.tanh(self.init_hidden(keys.mean(dim=-2)))

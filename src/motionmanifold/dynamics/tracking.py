@@ -154,10 +154,12 @@ def rollout_loss(
     own_idx = torch.nonzero(own).squeeze(1)
     hist_e = e_rows[table.history[start]]  # (B, n, E): own history up to the first input
     x, e_x = tables.X_in[start], e_rows[start]
+    y = tables.FX_in[start]
     h: torch.Tensor | None = None
     lat_sum = x.new_zeros(())
     pose_sum = x.new_zeros(())
     step_sum = x.new_zeros(())
+    pose_step_sum = x.new_zeros(())
     weight_sum = 0.0
     steps = cfg.warmup + cfg.horizon
     for i in range(steps):
@@ -184,15 +186,22 @@ def rollout_loss(
         lat_sum = lat_sum + (w_pos * ((x_next - target_x) ** 2).sum(-1)).sum() / s2
         pose_sum = pose_sum + (w_pos * ((y_next - target_y) ** 2).sum(-1)).sum()
         step_sum = step_sum + (((x_next - x) - (target_x - prev)) ** 2).sum(-1).sum() / s2
+        if cfg.pose_step_weight:
+            # the pose change against the track's (Y[r + 1] - Y[r]): limbs move at q's pace
+            pose_step = (y_next - y) - (target_y - Y[rows])
+            pose_step_sum = pose_step_sum + (pose_step**2).sum(-1).sum()
         weight_sum += B
         if teacher and i + 1 < cfg.warmup:
             # the next input is the real next frame; the history follows the data
             x = tables.X_in[start + i + 1]
             e_x = e_rows[start + i + 1]
+            y = tables.FX_in[start + i + 1]
         else:
-            x, e_x = x_next, model.theta(x_next, y_next)
+            x, e_x, y = x_next, model.theta(x_next, y_next), y_next
         hist_e = torch.cat([hist_e[:, 1:], e_x.unsqueeze(1)], dim=1)
     latent = lat_sum / weight_sum
     pose = pose_sum / weight_sum / pose_scale
     step = step_sum / weight_sum
-    return latent + cfg.step_weight * step + pose_weight * pose, latent, pose
+    pose_step = pose_step_sum / weight_sum / pose_scale
+    loss = latent + cfg.step_weight * step + cfg.pose_step_weight * pose_step + pose_weight * pose
+    return loss, latent, pose

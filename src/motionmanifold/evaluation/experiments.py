@@ -48,6 +48,7 @@ class TransitionConfig:
     label_window: int = 10
     seed: int = 0
     reset_every: int = SynthesisConfig.reset_every
+    track_gain: float = SynthesisConfig.track_gain
 
     @property
     def frames(self) -> int:
@@ -183,7 +184,8 @@ def transition(
         ]
         for a, b in zip(p, q, strict=True)
     ]
-    s = synthesize(ctx, starts, plans, SynthesisConfig(frames=cfg.frames, reset_every=cfg.reset_every))
+    synthesis = SynthesisConfig(frames=cfg.frames, reset_every=cfg.reset_every, track_gain=cfg.track_gain)
+    s = synthesize(ctx, starts, plans, synthesis)
     L = cfg.label_window
     T = cfg.frames
     labels = np.full((cfg.samples, T), -1, dtype=np.int64)

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from ..control.figures import FigureOptions, make_figures
-from ..control.synthesis import SynthesisContext
+from ..control.synthesis import SynthesisContext, path_variance
 from ..dynamics.config import RECIPES, VARIANTS, NetworkConfig, TrackingConfig, TrainConfig, recipe_config
 from ..dynamics.run import TRAIN_FILES, TrainOptions, dynamics_dir, load_trained, train_run
 from ..dynamics.train import CHECKPOINT, MODEL, EpochLog
@@ -304,7 +304,7 @@ def _variant_result(
             jerk=float(np.nanmean([q.jerk for q in quality])),
             npss=float(np.nanmean(n_scores)),
             variance=float(
-                np.mean(ctx.latent.decoder.decode_variance(torch.as_tensor(stab.latents)).cpu().numpy())
+                np.mean(path_variance(ctx.latent.decoder, torch.as_tensor(stab.latents, device=ctx.device)))
             ),
             speed_error=float(np.mean(speed_err)) if speed_err else float("nan"),
             val_loss=val_loss,

@@ -199,13 +199,14 @@ def own_gait(
     tail: int = 600,
     seed: int = 0,
     batch: int = 36,
+    track_gain: float = 0.0,
 ) -> OwnGait:
     """Every trial x ``phases`` random phases, ``frames`` frames under default control."""
     rng = np.random.default_rng(seed)
     names = ctx.latent.frames.names
     starts = [Start(trial=n, phase=float(rng.uniform(0, 0.9))) for n in names for _ in range(phases)]
     initial = np.repeat(np.arange(len(names)), phases)
-    cfg = SynthesisConfig(frames=frames, default=default)
+    cfg = SynthesisConfig(frames=frames, default=default, track_gain=track_gain)
     tails: list[GaitSample] = []
     off: list[int] = []
     finite = True
@@ -258,6 +259,7 @@ def held_control(
     seed: int = 0,
     batch: int = 44,
     pairs: Sequence[tuple[int, int]] | None = None,
+    track_gain: float = 0.0,
 ) -> HeldControl:
     """Every ordered pair (p, q), p != q (or ``pairs``), from a random phase of p: default control
     until ``switch``, q for ``hold`` frames, then ``release`` frames of default control."""
@@ -274,7 +276,8 @@ def held_control(
         chunk = todo[lo : lo + batch]
         starts = [Start(trial=names[p], phase=float(rng.uniform(0, 0.9))) for p, _ in chunk]
         schedules = [[ControlSegment(switch, hold, trial=names[q])] for _, q in chunk]
-        s = synthesize(ctx, starts, schedules, SynthesisConfig(frames=frames, default=default))
+        cfg = SynthesisConfig(frames=frames, default=default, track_gain=track_gain)
+        s = synthesize(ctx, starts, schedules, cfg)
         for (_, q), m, o, y in zip(chunk, _motions(ctx, s.poses), s.off_manifold, s.poses, strict=True):
             v = window_speed(m, window)
             target = float(real.speeds[q])

@@ -277,6 +277,13 @@ def test_kernel_values_below_the_normal_floats_are_exactly_zero(dtype: torch.dty
     for k in (plain, fused, grad):
         assert bool(((k == 0) | (k >= tiny)).all()), "denormal kernel values"
         assert 0 < int((k == 0).sum()) < k.numel()  # far pairs underflow, near ones do not
-    tol = 1e-12 if dtype == torch.float64 else 1e-5
-    torch.testing.assert_close(fused, plain, atol=tol, rtol=tol)
+    # both expand |a - b|^2 = |a|^2 + |b|^2 - 2 a.b, in different orders: against a float64
+    # reference by the difference itself, each is within the expansion's rounding bound, relative
+    # eps * (|a / l|^2 + |b / l|^2) (a fixed tolerance held on one MKL kernel path and not on another)
+    a64, b64, ls = a.double(), b.double(), p.lengthscales.double()
+    ref = torch.exp(-0.5 * (((a64[:, None] - b64[None]) / ls) ** 2).sum(-1))
+    scale = ((a64 / ls) ** 2).sum(-1)[:, None] + ((b64 / ls) ** 2).sum(-1)[None]
+    bound = ref * (4 * torch.finfo(dtype).eps * scale + 1e-6) + 2 * tiny
+    for k in (plain, fused):
+        assert bool(((k.double() - ref).abs() <= bound).all())
     torch.testing.assert_close(grad, plain, atol=0.0, rtol=0.0)

@@ -139,13 +139,25 @@ def test_the_step_and_the_frame_tables_stay_on_the_models_device(manifold: Manif
     assert frame.latent.device == meta and frame.pose.shape == (2, latent.pose_dim)
 
 
-@pytest.mark.skipif(
-    not (shutil.which("g++") or shutil.which("clang++")), reason="torch.compile on a CPU needs a C++ compiler"
-)
+def _compile_toolchain() -> str | None:
+    """Why torch.compile cannot build C++ here (no compiler, no Python headers), or None."""
+    if not (shutil.which("g++") or shutil.which("clang++")):
+        return "no C++ compiler (g++ or clang++)"
+    try:
+        torch.compile(lambda x: x * 2.0 + 1.0, options={"cpp_wrapper": True})(torch.ones(3))
+    except Exception as e:  # the toolchain, not the code under test
+        return f"torch.compile cannot build here: {str(e).splitlines()[0][:200]}"
+    return None
+
+
 def test_a_compiled_step_is_the_plain_step_and_compiles_once() -> None:
     """``compile=True`` gives the plain step's frames, under default and target control alike,
     from one compiled graph (a stride or dispatch-key change between steps would recompile)."""
     from torch._dynamo.utils import counters
+
+    missing = _compile_toolchain()
+    if missing:
+        pytest.skip(missing)
 
     torch.manual_seed(4)
     cfg = NetworkConfig(hidden=16, embed=16, mlp_hidden=16, n_control=4)

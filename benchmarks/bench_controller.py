@@ -39,6 +39,7 @@ from motionmanifold.control.schedule import Start
 from motionmanifold.control.synthesis import SynthesisConfig, SynthesisContext, synthesize, to_motion
 from motionmanifold.dynamics.latent import PoseDecoder, decoder_in
 from motionmanifold.dynamics.network import DYN
+from motionmanifold.dynamics.rollout import autoregress
 from motionmanifold.dynamics.run import load_trained
 from motionmanifold.manifold.decoder import GPDecoder
 from motionmanifold.manifold.gplvm import make_decoder
@@ -162,11 +163,16 @@ def main() -> None:
             )
         print(f"largest batch stepped at 60 Hz: {best} characters (of those tried)")
 
-    print("\nside by side, decoder float64: the network's own step (DYN.step) vs the controller")
+    print("\nside by side, decoder float64: the network's own step (DYN.step, autoregress) vs the controller")
     for b in sorted({1, max(args.batches) // 2 or 1}):
         hist = histories(b)
-        ref = _network_stepper(model, decoder, hist)
-        t_ref = per_step(ref, max(20, args.steps // (4 * b)))
+        k = max(20, args.steps // (4 * b))
+        autoregress(model, decoder, hist, 5)  # warm-up
+        _sync()
+        t0 = time.perf_counter()
+        autoregress(model, decoder, hist, k)
+        _sync()
+        t_ref = (time.perf_counter() - t0) / k
         c = Controller(model, decoder, hist)
         t_c = per_step(c.step, max(20, args.steps // (4 * b)))
         print(
@@ -190,24 +196,6 @@ def main() -> None:
 
     if args.long:
         long_run(ctx, args.long)
-
-
-def _network_stepper(model: DYN, decoder: PoseDecoder, hist: torch.Tensor) -> Callable[[], None]:
-    """Default control with the network's own step: Theta and Psi over the whole window each step."""
-    state: dict[str, torch.Tensor | None] = {"cx": hist.float(), "h": None}
-    state["cy"] = decoder.decode_mean(hist.double()).float()
-
-    def step() -> None:
-        with torch.inference_mode():
-            cx, cy = state["cx"], state["cy"]
-            assert cx is not None and cy is not None
-            x, h = model.step(cx[:, -1], cy[:, -1], cx, cy, state["h"])
-            y = decoder.decode_mean(x.double()).float()
-            state.update(
-                cx=torch.cat([cx[:, 1:], x[:, None]], 1), cy=torch.cat([cy[:, 1:], y[:, None]], 1), h=h
-            )
-
-    return step
 
 
 def compiled(

@@ -74,7 +74,6 @@ class Controller:
             raise MotionManifoldError(f"reset_every must be >= 0, got {reset_every}")
         if precision not in ("float32", "float64"):
             raise MotionManifoldError(f"precision must be float32 or float64, got {precision!r}")
-        self.model = model.eval()
         self.device = next(model.parameters()).device
         self.net = StreamingDYN(model, decoder_in(decoder, precision))
         self.reset_every = reset_every
@@ -104,13 +103,9 @@ class Controller:
     def batch(self) -> int:
         return int(self.x.shape[0])
 
-    def decode(self, x: torch.Tensor) -> torch.Tensor:
-        # the decoder computes in its own precision (it casts x), the network in float32
-        return self.net.decode(x)
-
     def embed(self, states: torch.Tensor) -> ControlContext:
         """A control context from latent states (B, n, d), (n, d) (shared by all) or (d,) (repeated)."""
-        n = self.model.cfg.n_control
+        n = self.net.n
         s = states.to(self.device, torch.float32)
         if s.ndim == 1:
             s = s.expand(n, -1)
@@ -138,10 +133,9 @@ class Controller:
         own prediction; see SynthesisConfig.track_gain)."""
         net = self.net
         with torch.inference_mode():
-            if pull is None:
-                goal, gain = self.x, self.x.new_zeros(self.batch, 1)
-            else:
-                goal = pull[0].to(self.device, torch.float32)
+            goal = gain = None
+            if pull is not None:
+                goal = pull[0].to(self.device, torch.float32).contiguous()
                 gain = pull[1].to(self.device, torch.float32).reshape(-1, 1)
             window = self._window()
             if target is not None:
@@ -164,25 +158,28 @@ class Controller:
         e: torch.Tensor,
         h: torch.Tensor,
         window: torch.Tensor,
-        goal: torch.Tensor,
-        gain: torch.Tensor,
+        goal: torch.Tensor | None,
+        gain: torch.Tensor | None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """The step proper, a pure function (what ``compile`` compiles): state, its embedding,
-        Phi's state, the control window and the pull -> X_{t+1}, Phi's state, pose, embedding,
-        projections."""
+        Phi's state, the control window and the pull (or None) -> X_{t+1}, Phi's state, pose,
+        embedding, projections."""
         net = self.net
         x, h = net.advance(x, e, h, net.keys(window))
-        x = torch.lerp(x, goal, gain)
+        if goal is not None and gain is not None:
+            x = torch.lerp(x, goal, gain)
         pose = net.decode(x)
         e, gi = net.embed(x, pose)
         return x, h, pose, e, gi
 
-    def _run(self, window: torch.Tensor, goal: torch.Tensor, gain: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    def _run(
+        self, window: torch.Tensor, goal: torch.Tensor | None, gain: torch.Tensor | None
+    ) -> tuple[torch.Tensor, ...]:
         assert self._h is not None
         if self._compiled is not None:
             try:
                 # contiguous: a target's window is a transposed view, and other strides recompile
-                return self._compiled(self.x, self._e, self._h, window.contiguous(), goal.contiguous(), gain)
+                return self._compiled(self.x, self._e, self._h, window.contiguous(), goal, gain)
             except Exception as e:  # no C++ compiler, an unsupported operator, ...
                 log.warning(
                     "controller: torch.compile failed (%s); stepping without it", str(e).splitlines()[0]

@@ -187,11 +187,3 @@ class StreamingDYN:
         hid = torch.relu(torch.addmm(torch.addmm(self.b_o1, q_atn, self.w_oa), q, self.w_oq))
         out = torch.addmm(self.b_o2, hid, self.w_o2)
         return (x + out if self.predict_delta else out), torch.stack(hs)
-
-    def to(self, device: torch.device) -> StreamingDYN:
-        """The weights on ``device`` (the decoder is the caller's to move)."""
-        for name, value in list(vars(self).items()):
-            if isinstance(value, torch.Tensor):
-                setattr(self, name, value.to(device))
-        self.phi = [tuple(t.to(device) for t in layer) for layer in self.phi]
-        return self

@@ -16,7 +16,7 @@ $(BIN)/.installed: pyproject.toml
 
 demo: $(BIN)/.installed
 	$(BIN)/motionmanifold summary
-	$(BIN)/motionmanifold reproduce -o report --profile quick --force
+	$(BIN)/motionmanifold reproduce -o report --profile demo --force
 
 test: $(BIN)/.installed lint typecheck
 	$(BIN)/python -m pytest -q

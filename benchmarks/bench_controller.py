@@ -34,9 +34,10 @@ import numpy as np
 import torch
 from torch.profiler import ProfilerActivity, profile
 
+from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.controller import Controller
 from motionmanifold.control.schedule import Start
-from motionmanifold.control.synthesis import SynthesisConfig, SynthesisContext, synthesize, to_motion
+from motionmanifold.control.synthesis import SynthesisConfig, synthesize, to_motion
 from motionmanifold.dynamics.latent import PoseDecoder, decoder_in
 from motionmanifold.dynamics.network import DYN
 from motionmanifold.dynamics.rollout import autoregress

@@ -32,8 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
+from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.schedule import ControlSegment, Start
-from motionmanifold.control.synthesis import SynthesisConfig, SynthesisContext, synthesize
+from motionmanifold.control.synthesis import SynthesisConfig, synthesize
 from motionmanifold.control.targets import load_file_target
 from motionmanifold.dynamics.run import load_trained
 from motionmanifold.evaluation.experiments import (

@@ -13,9 +13,11 @@ from typing import Any
 
 import pytest
 
+from motionmanifold.dynamics.config import NetworkConfig, TrackingConfig, TrainConfig, recipe_config
+from motionmanifold.dynamics.run import TrainedDynamics, TrainOptions, load_trained, train_run
 from motionmanifold.features.frames import PoseFrames
 from motionmanifold.manifold.gplvm import GPLVMConfig, fit_gplvm
-from motionmanifold.manifold.io import Manifold
+from motionmanifold.manifold.io import Manifold, save_manifold
 from motionmanifold.mocap.asf import AsfSkeleton, read_asf
 from motionmanifold.mocap.dataset import MocapDataset, load_dataset
 
@@ -111,3 +113,26 @@ def manifold(dataset60: MocapDataset) -> Manifold:
     frames = PoseFrames.from_dataset(ds)
     model = fit_gplvm(frames.Y, GPLVMConfig(max_iters=20, warm_start_iters=30), segments=frames.bounds)
     return Manifold(model, frames)
+
+
+# a run folder with a quick manifold and a quickly trained tiny DYN of each recipe, shared by the
+# control and API tests
+TINY = NetworkConfig(hidden=16, embed=16, mlp_hidden=16, n_control=4)
+
+
+@pytest.fixture(scope="session")
+def trained_run(manifold: Manifold, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run = tmp_path_factory.mktemp("run")
+    save_manifold(manifold, run / "manifold.npz")
+    cfg = TrainConfig(epochs=2, window=8, batch_size=16, lr=3e-3, input_noise=1.0)
+    train_run(TrainOptions(run=run, network=TINY, train=cfg))
+    # and the tracking recipe, which the command line uses by default
+    quick = TrackingConfig(warmup=2, horizon=6, settle=3, samples_per_epoch=64)
+    tracking = recipe_config("tracking", epochs=2, batch_size=32, tracking=quick)
+    train_run(TrainOptions(run=run, network=TINY, train=tracking))
+    return run
+
+
+@pytest.fixture(scope="session")
+def trained(trained_run: Path) -> TrainedDynamics:
+    return load_trained(trained_run)

@@ -359,7 +359,11 @@ def synthesize(
     frames: Annotated[int, typer.Option(help="Frames to synthesize (60 Hz), the start included.")] = 1000,
     control: Annotated[
         list[str] | None,
-        typer.Option(help="FRAME:TARGET+COUNT, e.g. 100:07_12+20 (a trial or a latent point); repeatable."),
+        typer.Option(
+            help="FRAME:TARGET[+COUNT], e.g. 100:07_12+20 or 300:07_12 (held to the next segment or the "
+            "end); a target is a trial, a latent point, a motion file (.amc/.bvh), a speed (300:speed=1.4) "
+            "or a speed ramp (300:speed=1.0..1.8+240: over 240 frames, then held); repeatable."
+        ),
     ] = None,
     variant: Annotated[str, typer.Option(help="Which trained DYN: full, no-attention or no-gplvm.")] = "full",
     gif: Annotated[
@@ -386,16 +390,26 @@ def synthesize(
             "the way to the trial's next state (0: DYN alone)."
         ),
     ] = 0.0,
+    extrapolate: Annotated[
+        bool,
+        typer.Option(
+            help="Accept speed targets outside the training trials' speeds (the blend is extrapolated; "
+            "expect a worse gait)."
+        ),
+    ] = False,
     recipe: RecipeOpt = DEFAULT_RECIPE,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
 ) -> None:
     """Synthesize motion with default and target control (the paper's Algorithm 1)."""
     from .control.run import SynthesizeOptions, synthesize_run
     from .control.schedule import parse_control, parse_start
+    from .control.speed import SpeedConfig
     from .control.synthesis import SynthesisConfig
 
     _check_device(device)
-    synthesis = SynthesisConfig(frames=frames, default=default, track_gain=track_gain)
+    synthesis = SynthesisConfig(
+        frames=frames, default=default, track_gain=track_gain, speed=SpeedConfig(extrapolate=extrapolate)
+    )
     if reset_every is not None:
         synthesis = dataclasses.replace(synthesis, reset_every=reset_every)
     opts = SynthesizeOptions(
@@ -429,8 +443,8 @@ def figures(
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
 ) -> None:
     """Fig. 3 (three syntheses: latent paths, knee height, pose strips) and Fig. 5 (a transition)."""
+    from .control.context import SynthesisContext
     from .control.figures import make_figures
-    from .control.synthesis import SynthesisContext
     from .dynamics.run import dynamics_dir, load_trained
 
     _check_device(device)
@@ -446,7 +460,12 @@ def reproduce(
     data_opt: DataOpt = None,
     output: Annotated[Path, typer.Option("--output", "-o", help="Report folder.")] = Path("report"),
     profile: Annotated[
-        str, typer.Option(help="paper (the paper's schedule, hours) or quick (the same pipeline in minutes).")
+        str,
+        typer.Option(
+            help="paper (the paper's schedule, hours), quick (the same pipeline in minutes: numbers "
+            "that only show it runs) or demo (one model of the tracking recipe trained long enough "
+            "to be real, speed control measured and animated, about 5 minutes)."
+        ),
     ] = "quick",
     seed: Annotated[int, typer.Option(help="Seed of every stage.")] = 0,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
@@ -458,7 +477,10 @@ def reproduce(
     ] = False,
     recipe: Annotated[
         list[str] | None,
-        typer.Option(help="Training recipe(s) to measure, repeatable (default: paper and tracking)."),
+        typer.Option(
+            help="Training recipe(s) to measure, repeatable (default: paper and tracking; the demo "
+            "profile: tracking)."
+        ),
     ] = None,
 ) -> None:
     """Fit, train the three variants (each with the paper's and the tracking recipe), run both
@@ -468,9 +490,7 @@ def reproduce(
     from .evaluation.reproduce import reproduce as run_reproduce
 
     _check_device(device)
-    from .dynamics.config import RECIPES
-
-    recipes = tuple(recipe) if recipe else RECIPES
+    recipes = tuple(recipe) if recipe else None
     opts = ReproduceOptions(
         out=output,
         data=_data_dir(data, data_opt),
@@ -504,14 +524,9 @@ def reproduce(
 
 
 def _check_device(device: str) -> None:
-    import torch
+    from .devices import check_device
 
-    from .errors import MotionManifoldError
-
-    if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
-        raise MotionManifoldError(f"--device must be cpu or cuda, got {device!r}")
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise MotionManifoldError("--device cuda: no CUDA device is available here")
+    check_device(device)
 
 
 def main() -> None:

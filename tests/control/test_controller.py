@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 import torch
 
+from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.controller import Controller
 from motionmanifold.control.schedule import ControlSegment, Start
-from motionmanifold.control.synthesis import SynthesisConfig, SynthesisContext, synthesize
+from motionmanifold.control.synthesis import SynthesisConfig, synthesize
 from motionmanifold.dynamics.rollout import autoregress
 from motionmanifold.dynamics.run import TrainedDynamics
 from motionmanifold.errors import MotionManifoldError

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 import torch
 
+from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.schedule import ControlSegment, Start, parse_control
-from motionmanifold.control.synthesis import SynthesisConfig, SynthesisContext, synthesize
+from motionmanifold.control.synthesis import SynthesisConfig, synthesize
 from motionmanifold.dynamics.run import TrainedDynamics
 from motionmanifold.errors import MotionManifoldError
 

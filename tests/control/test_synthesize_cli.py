@@ -73,9 +73,23 @@ def test_synthesize_held_and_open_ended_control_by_the_paper_recipe(
 def test_figures_command(trained_run: Path, tmp_path: Path) -> None:
     r = cli("figures", str(trained_run), "-o", str(tmp_path / "figs"))
     assert r.returncode == 0, r.stderr
-    for name in ("fig3_stabilization.png", "fig5_transition.png"):
+    for name in ("fig3_stabilization.png", "fig5_transition.png", "speed_control.png"):
         with Image.open(tmp_path / "figs" / name) as im:
             assert im.size[0] > 800
+
+
+def test_synthesize_under_a_speed_ramp_records_the_command(trained_run: Path, tmp_path: Path) -> None:
+    bvh, js = tmp_path / "speed.bvh", tmp_path / "speed.json"
+    r = cli(
+        "synthesize", str(trained_run), "--start", "07_04@0.3", "--frames", "150",
+        "--control", "30:speed=1.2..1.6+60", "-o", str(bvh), "--json", str(js),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    record = json.loads(js.read_text())
+    assert record["control"][29] == "" and set(record["control"][30:]) == {"speed=1.2..1.6"}
+    command = record["speed_command"]
+    assert command[29] is None and command[30] == pytest.approx(1.2) and command[60] == pytest.approx(1.4)
+    assert command[90:] == pytest.approx([1.6] * 60)
 
 
 @pytest.mark.parametrize(
@@ -91,6 +105,11 @@ def test_figures_command(trained_run: Path, tmp_path: Path) -> None:
         (["--start", "07_04@0.1", "--recipe", "paper", "--variant", "no-gplvm"], "no trained model"),
         (["--start", "1,2"], "needs 3 values"),
         (["--start", "07_04@0.1", "--frames", "1"], "--frames"),
+        (
+            ["--start", "07_04@0.1", "--control", "10:speed=3"],
+            r"3 m/s is outside the trials' speeds 0\.91-1\.91",
+        ),
+        (["--start", "07_04@0.1", "--control", "10:speed=1..1.5"], "a speed ramp needs its length"),
         (["--start", "07_04@0.1", "--variant", "no-attention"], "no trained model"),
     ],
 )

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 import torch
 
+from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.run import add_file_targets
 from motionmanifold.control.schedule import ControlSegment, Start, parse_control
-from motionmanifold.control.synthesis import SynthesisConfig, SynthesisContext, synthesize
+from motionmanifold.control.synthesis import SynthesisConfig, synthesize
 from motionmanifold.control.targets import load_file_target
 from motionmanifold.dynamics.latent import LatentSpace
 from motionmanifold.dynamics.run import TrainedDynamics

@@ -63,7 +63,13 @@ def test_quick_reproduction(small_data: Path, tmp_path: Path) -> None:
     made = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
     assert made <= set(written_files()), made - set(written_files())
     text = (out / "report.md").read_text()
-    for heading in ("## Stabilization", "## Transition", "## Motion quality", "## How this was made"):
+    for heading in (
+        "## Stabilization",
+        "## Transition",
+        "## Motion quality",
+        "## Speed control",
+        "## How this was made",
+    ):
         assert heading in text
     # how it was made: every stage's options, the network's and the experiments' sizes too
     for made in ("Training (paper recipe)", "Training (tracking recipe)", "'n_control': 10", "'samples': 60"):
@@ -74,6 +80,8 @@ def test_quick_reproduction(small_data: Path, tmp_path: Path) -> None:
         "figures/fig3_stabilization.png",
         "figures/fig5_transition.png",
         "figures-tracking/fig3_stabilization.png",
+        "figures/speed_control.png",
+        "figures-tracking/speed_control.png",
     ):
         assert f"({fig})" in text
         with Image.open(out / fig) as im:
@@ -97,6 +105,14 @@ def test_quick_reproduction(small_data: Path, tmp_path: Path) -> None:
     assert res["variants"]["no-gplvm"]["gp_variance"] == 0.0  # PCA has no confidence
     assert res["variants"]["no-gplvm, tracking"]["gp_variance"] == 0.0
     assert 0.0 <= res["reference"]["diagonal_mass"] <= 1.0
+    # speed control of each recipe's full DYN: 4 commands (1.0-1.6 m/s by 0.2 inside the three
+    # trials' 0.91-1.91) from 2 starts
+    assert set(res["speed_control"]) == {"full", "full, tracking", "motion matching (baseline)"}
+    for v, c in res["speed_control"].items():
+        assert c["commands"] == 8, v
+        assert 0.0 <= c["mean_abs_error"] <= c["max_abs_error"] and 0.0 <= c["within_005"] <= 1.0, v
+        assert math.isfinite(c["ramp_rms"]) and c["ramp_rms"] > 0, v
+        assert f"| {v} | 8 | {c['mean_abs_error']:.3f} | {c['max_abs_error']:.3f} |" in text, v
     check_results(res, text)
     # a finished report is not overwritten without --force
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
@@ -143,3 +159,19 @@ def check_results(res: dict[str, Any], text: str, trials: int = 3, samples: int 
     assert (
         f"| real trials (reference) | {ref['diagonal_mass']:.3f} | {ref['near_diagonal_mass']:.3f} |" in text
     )
+
+
+def test_the_demo_profile_trains_one_real_model_and_animates_speed_control() -> None:
+    """`make demo`'s profile: the tracking recipe's full DYN only, 20 epochs (where its validation
+    loss bottoms out), speed measured every 0.1 m/s and the step animated."""
+    from motionmanifold.evaluation.reproduce import ReproduceOptions, profile
+
+    demo = profile("demo")
+    assert demo.recipes == ("tracking",) and demo.variants == ("full",)
+    assert demo.tracking.epochs == 20 and demo.tracking.tracking.samples_per_epoch == 512
+    assert demo.figures.speed_gif and demo.speed.step == 0.1
+    assert profile("quick").recipes is None and not profile("quick").figures.speed_gif
+    assert "figures-tracking/speed_change.gif" in written_files()
+    assert ReproduceOptions(out=Path("x"), profile="demo").recipes is None  # the profile decides
+    with pytest.raises(Exception, match="paper, quick or demo"):
+        profile("fast")

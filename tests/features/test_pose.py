@@ -16,10 +16,12 @@ from motionmanifold.features.pose import (
     YAW_RATE,
     FeatureLayout,
     FeatureStats,
+    advance_root,
     decode,
     encode,
 )
 from motionmanifold.mocap.dataset import MocapDataset
+from motionmanifold.mocap.kinematics import integrate_heading_velocities
 from motionmanifold.mocap.motion import Motion
 from motionmanifold.mocap.rotations import yaw_matrix
 
@@ -162,3 +164,24 @@ def test_a_group_with_zero_weight_stays_finite() -> None:
     y = stats.standardize(feats)
     assert bool(np.isfinite(y).all())
     np.testing.assert_allclose(stats.unstandardize(y), feats, atol=1e-12)
+
+
+def test_advance_root_one_frame_at_a_time_is_decodes_integration() -> None:
+    """The streaming root (the public API's) sums the same steps as decoding a whole sequence, for
+    several characters turning at different rates."""
+    rng = np.random.default_rng(0)
+    B, N, fps = 3, 200, 60.0
+    f = np.zeros((B, N, 4))
+    f[..., FORWARD] = 1.0 + 0.3 * rng.standard_normal((B, N))
+    f[..., LATERAL] = 0.1 * rng.standard_normal((B, N))
+    f[..., YAW_RATE] = np.array([0.0, 0.5, -1.5])[:, None] + 0.2 * rng.standard_normal((B, N))
+    start_xz, start_heading = np.array([[0.0, 0.0], [1.0, 2.0], [-3.0, 0.5]]), np.array([0.0, 1.0, -2.0])
+    xz, heading = start_xz.copy(), start_heading.copy()
+    for t in range(1, N):
+        xz, heading = advance_root(xz, heading, f[:, t], fps)
+    for b in range(B):
+        ref_xz, ref_heading = integrate_heading_velocities(
+            f[b, :, FORWARD], f[b, :, LATERAL], f[b, :, YAW_RATE], fps, tuple(start_xz[b]), start_heading[b]
+        )
+        assert np.allclose(xz[b], ref_xz[-1], atol=1e-10) and heading[b] == pytest.approx(ref_heading[-1])
+    assert np.ptp(heading) > 1.0  # they turned, differently

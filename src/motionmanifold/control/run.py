@@ -15,8 +15,9 @@ from ..features.contacts import gait_stats
 from ..fileio import atomic_write_json
 from ..mocap.bvh import write_bvh
 from ..provenance import provenance
+from .context import SynthesisContext
 from .schedule import ControlSegment, Start, is_file_target
-from .synthesis import Synthesis, SynthesisConfig, SynthesisContext, synthesize, to_motion
+from .synthesis import Synthesis, SynthesisConfig, synthesize, to_motion
 from .targets import load_file_target
 
 
@@ -127,6 +128,10 @@ def record(
         "latents": np.round(result.latents[0], 6).tolist(),
         "variance": np.round(result.variance[0], 8).tolist(),
         "control": result.control[0].tolist(),
+        # the commanded speed of each frame under a speed target (m/s; null elsewhere)
+        "speed_command": (
+            None if result.speed_command is None else np.round(result.speed_command[0], 5).tolist()
+        ),
         "root_positions": np.round(root, 5).tolist(),
         "provenance": provenance(),
     }

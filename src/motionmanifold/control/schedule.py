@@ -6,6 +6,9 @@
   trial name, a motion file (``.amc`` or ``.bvh``, see :mod:`.targets`) or a latent point
   ``x1,x2,...``; ``FRAME:TARGET`` (no count) holds until the next
   segment starts or the synthesis ends. Frames outside every segment are under default control.
+- A speed target (see :mod:`.speed`): ``FRAME:speed=1.4`` holds 1.4 m/s (``+COUNT``: for COUNT
+  frames, like any target); ``FRAME:speed=1.0..1.8+240`` ramps from 1.0 to 1.8 m/s over 240
+  frames and then holds 1.8 until the next segment or the end (for a ramp, +COUNT is its length).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import MotionManifoldError
+from .speed import SpeedTarget, parse_speed
 
 
 @dataclass(frozen=True)
@@ -40,6 +44,7 @@ class ControlSegment:
     count: int | None  # None: until the next segment or the end (see check_request)
     trial: str | None = None
     point: tuple[float, ...] | None = None
+    speed: SpeedTarget | None = None
 
     @property
     def stop(self) -> int:
@@ -52,10 +57,14 @@ class ControlSegment:
     @property
     def spec(self) -> str:
         """The segment as it is written on the command line."""
+        if self.speed is not None and self.speed.ramp:
+            return f"{self.start}:{self.target}+{self.speed.ramp}"
         return f"{self.start}:{self.target}" + ("" if self.count is None else f"+{self.count}")
 
     @property
     def target(self) -> str:
+        if self.speed is not None:
+            return self.speed.spec
         return self.trial if self.trial is not None else ",".join(f"{v:g}" for v in self.point or ())
 
 
@@ -99,9 +108,13 @@ def parse_start(text: str) -> Start:
     return Start(trial=text, phase=0.0)
 
 
+SPEED_PREFIX = "speed="
+
+
 def parse_control(text: str) -> ControlSegment:
     """``100:07_12+20``: from frame 100, 20 frames steered towards trial 07_12; ``100:07_12``: from
-    frame 100 on, until the next segment or the end."""
+    frame 100 on, until the next segment or the end; ``100:speed=1.4``, ``100:speed=1..1.8+240``:
+    a speed, held or ramped (see the module)."""
     head, colon, rest = text.partition(":")
     target, plus, count = rest.rpartition("+")
     if not plus or is_file_target(rest):  # a file target's name may hold a "+"
@@ -116,6 +129,10 @@ def parse_control(text: str) -> ControlSegment:
         raise MotionManifoldError(f"--control {text!r}: FRAME and COUNT must be whole numbers") from None
     if start < 1 or (n is not None and n < 1):
         raise MotionManifoldError(f"--control {text!r}: FRAME must be >= 1 and COUNT >= 1")
+    if target.lower().startswith(SPEED_PREFIX):
+        speed = parse_speed(target, n, f"--control {text!r}")
+        # a ramp's COUNT is its length, and the segment holds on after it
+        return ControlSegment(start, None if speed.ramp else n, speed=speed)
     if _looks_numeric(target) and not is_file_target(target):
         return ControlSegment(start, n, point=_point(target, f"--control {text!r}"))
     return ControlSegment(start, n, trial=target)
@@ -162,3 +179,23 @@ def check_request(
 
 def point_array(point: tuple[float, ...]) -> NDArray[np.float64]:
     return np.asarray(point, dtype=np.float64)
+
+
+def start_row(names: Sequence[str], bounds: Sequence[int], start: Start) -> int:
+    """The row (of the stacked trials, ``bounds`` as PoseFrames has them) that a trial start is."""
+    if start.trial is None or start.trial not in names:
+        raise MotionManifoldError(f"--start {start.trial!r}: not a training trial")
+    k = list(names).index(start.trial)
+    lo, hi = bounds[k], bounds[k + 1]
+    return lo + int(start.phase * (hi - lo))
+
+
+def speed_commands(plan: Sequence[ControlSegment], frames: int) -> NDArray[np.float64]:
+    """(frames,) the commanded speed of each frame of a resolved plan (see check_request), NaN
+    outside the speed segments."""
+    out = np.full(frames, np.nan)
+    for seg in plan:
+        if seg.speed is not None:
+            k = np.arange(seg.start, min(seg.stop, frames))
+            out[k] = [seg.speed.at(int(i - seg.start)) for i in k]
+    return out

@@ -22,8 +22,9 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from ..control.context import SynthesisContext
 from ..control.schedule import ControlSegment, Start
-from ..control.synthesis import SynthesisConfig, SynthesisContext, synthesize
+from ..control.synthesis import SynthesisConfig, synthesize
 from ..errors import MotionManifoldError
 from .mmd import label_windows, median_bandwidth, sliding_windows
 

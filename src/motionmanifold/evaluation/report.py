@@ -15,6 +15,7 @@ from ..manifold.io import Manifold
 from ..provenance import provenance
 from ..viz.evaluation_plots import plot_heatmaps, plot_transition_curves
 from .experiments import Stabilization
+from .speed import SpeedSummary
 from .types import Profile, VariantResult
 
 REPORT = "report.md"
@@ -45,6 +46,7 @@ def write_report(
     manifold: Manifold,
     reused: Sequence[str] = (),
     network: NetworkConfig | None = None,
+    speed_baselines: Mapping[str, SpeedSummary] | None = None,
 ) -> Path:
     frames = manifold.frames
     names = frames.names
@@ -153,6 +155,63 @@ def write_report(
         ],
         rows,
     )
+    speed = [(r.variant, r.speed_control) for r in results if r.speed_control is not None]
+    speed += list((speed_baselines or {}).items())
+    if speed:
+        sp = prof.speed
+        lines += [
+            "",
+            "## Speed control (beyond the paper)",
+            "",
+            f"A commanded speed every {sp.step:g} m/s inside the trials' range, from the slowest and the "
+            f"fastest trial, held from frame {sp.switch} for {sp.frames - sp.switch} frames "
+            "(`--control 300:speed=V`: the two bracketing trials' control windows blended, under a "
+            f"governor on the walked speed; control/speed.py). Error: the mean forward speed of the last "
+            f"{sp.tail} frames against the command. Settled: the trailing 1-s speed within 0.1 m/s of the "
+            "command from then on. Gait: stride and cadence within 10% of the real trials' "
+            "speed-stride and speed-cadence lines at the command. Ramps 1.0 -> 1.8 -> 1.0 m/s over 4 s: "
+            "RMS of the centred 1-s speed against the command 0.5 s earlier (the worse ramp). "
+            "Aims: all within 0.05 m/s, settled within 90 frames, RMS <= 0.1 m/s, gait within 10%, "
+            "skating no worse than the real trials' (above). The motion-matching row is the baseline "
+            "a game developer would use (control/matching.py: nearest-frame search over pose and "
+            "future-trajectory features of the same training frames, inertialized jumps), under the "
+            "same commands and measures.",
+            "",
+        ]
+        rows = []
+        for name, c in speed:
+            assert c is not None
+            rows.append(
+                [
+                    name,
+                    f"{c.commands}",
+                    _f(c.mean_abs_error),
+                    _f(c.max_abs_error),
+                    f"{c.within_005:.0%}",
+                    f"{c.settled_90:.0%}",
+                    _f(c.median_settling, 0),
+                    f"{c.gait_within_10:.0%}",
+                    _f(c.skating),
+                    _f(c.ramp_rms),
+                    f"{c.off_manifold}",
+                ]
+            )
+        lines += _table(
+            [
+                "model",
+                "syntheses",
+                "mean abs error (m/s)",
+                "max",
+                "within 0.05",
+                "settled in 90 frames",
+                "median settling (frames)",
+                "gait within 10%",
+                "foot skating",
+                "ramp RMS (m/s)",
+                "frames off manifold",
+            ],
+            rows,
+        )
     for folder, recipe in (("figures", "paper"), ("figures-tracking", "tracking")):
         if (out / folder / "fig3_stabilization.png").exists():
             lines += [
@@ -163,6 +222,10 @@ def write_report(
                 "",
                 f"![Fig. 5]({folder}/fig5_transition.png)",
             ]
+            if (out / folder / "speed_control.png").exists():
+                lines += ["", f"![speed control]({folder}/speed_control.png)"]
+            if (out / folder / "speed_change.gif").exists():
+                lines += ["", f"![a step of the commanded speed, animated]({folder}/speed_change.gif)"]
     lines += ["", "## How this was made", "", "Wall time per stage:", ""]
     lines += _table(["stage", "seconds"], [[k, f"{v:.1f}"] for k, v in timings.items()])
     if reused:
@@ -182,6 +245,8 @@ def write_report(
         "",
         f"Transition experiment: {asdict(prof.transition)}",
         "",
+        f"Speed control experiment: {asdict(prof.speed)}",
+        "",
         f"Versions: {prov['versions']}",
         "",
         "Data hashes (sha256):",
@@ -195,6 +260,7 @@ def write_report(
         {
             "profile": prof.name,
             "variants": {r.variant: r.scalars() for r in results},
+            "speed_control": {name: c.as_dict() for name, c in speed if c is not None},
             "reference": {**reference, "diagonal_mass": ref_diag, "near_diagonal_mass": ref_near},
             "stabilization_ratios": {
                 r.variant: np.round(r.stabilization.ratios, 4).tolist() for r in results

@@ -20,8 +20,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..control.context import SynthesisContext
 from ..control.figures import FigureOptions, make_figures
-from ..control.synthesis import SynthesisContext, path_variance
+from ..control.matching import MatchingConfig
+from ..control.synthesis import SynthesisConfig, path_variance
 from ..dynamics.config import RECIPES, VARIANTS, NetworkConfig, TrackingConfig, TrainConfig, recipe_config
 from ..dynamics.run import TRAIN_FILES, TrainOptions, dynamics_dir, load_trained, train_run
 from ..dynamics.train import CHECKPOINT, MODEL, EpochLog
@@ -43,6 +45,8 @@ from .experiments import (
 )
 from .metrics import forward_speed, motion_quality, npss
 from .report import REPORT, REPORT_FILES, write_report
+from .speed import SpeedExperimentConfig, dyn_synthesizer, matching_synthesizer, speed_experiment
+from .steering import RealGait
 from .types import Profile, VariantResult
 
 PLAN = "reproduce.json"
@@ -50,12 +54,12 @@ FIGURES = "figures"
 # what fit_run writes into its run folder (manifold/run.py) and make_figures into FIGURES
 # (control/figures.py): the files of a reproduction that come from those stages
 FIT_FILES = (MANIFOLD_FILE, "config.json", "fit_log.csv", "manifold.png")
-FIGURE_FILES = ("fig3_stabilization.png", "fig5_transition.png")
+FIGURE_FILES = ("fig3_stabilization.png", "fig5_transition.png", "speed_control.png", "speed_change.gif")
 
 
 def profile(name: str, seed: int = 0, device: str = "cpu") -> Profile:
     """``paper``: the paper's schedule and experiment sizes; ``quick``: the same pipeline in a few
-    minutes (a shorter fit, 3 epochs, fewer and shorter syntheses)."""
+    minutes (a shorter fit, 3 epochs, fewer and shorter syntheses); ``demo``: `make demo`'s."""
     if name == "paper":
         return Profile(
             "paper",
@@ -81,8 +85,30 @@ def profile(name: str, seed: int = 0, device: str = "cpu") -> Profile:
                 epochs=2,
                 tracking=TrackingConfig(horizon=20, samples_per_epoch=128),
             ),
+            SpeedExperimentConfig(step=0.2, frames=900, tail=300),
         )
-    raise MotionManifoldError(f"--profile must be paper or quick, got {name!r}")
+    if name == "demo":
+        # the product in about five minutes: the quick profile's fit and experiment sizes, one
+        # model trained long enough to be real (the validation loss of the tracking recipe bottoms
+        # out near epoch 20; 512 rollouts per epoch instead of 2,048 keep it to ~2 minutes here),
+        # speed control measured every 0.1 m/s, shown and animated
+        quick = profile("quick", seed, device)
+        return replace(
+            quick,
+            name="demo",
+            figures=replace(quick.figures, speed_gif=True),
+            tracking=recipe_config(
+                "tracking",
+                seed=seed,
+                device=device,
+                epochs=20,
+                tracking=TrackingConfig(samples_per_epoch=512),
+            ),
+            speed=replace(quick.speed, step=0.1),
+            recipes=("tracking",),
+            variants=("full",),
+        )
+    raise MotionManifoldError(f"--profile must be paper, quick or demo, got {name!r}")
 
 
 @dataclass(frozen=True)
@@ -93,12 +119,12 @@ class ReproduceOptions:
     seed: int = 0
     device: str = "cpu"
     force: bool = False
-    variants: tuple[str, ...] = VARIANTS
-    recipes: tuple[str, ...] = RECIPES  # each variant is trained and measured with each recipe
+    variants: tuple[str, ...] | None = None  # None: the profile's (every variant but for the demo)
+    recipes: tuple[str, ...] | None = None  # each variant is trained and measured with each recipe
     network: NetworkConfig = field(default_factory=NetworkConfig)
 
     def __post_init__(self) -> None:
-        for r in self.recipes:
+        for r in self.recipes or ():
             if r not in RECIPES:
                 raise MotionManifoldError(f"--recipe must be one of {', '.join(RECIPES)}, got {r!r}")
 
@@ -163,13 +189,15 @@ def reproduce(
     ``on_epoch`` each training epoch, ``on_fit`` each iteration of the manifold fit."""
     say = stage or (lambda _: None)
     prof = profile(opts.profile, opts.seed, opts.device)
+    recipes = opts.recipes or prof.recipes or RECIPES
+    variants = opts.variants or prof.variants or VARIANTS
     out = opts.out
     prepare_folder(out, opts.force)
     plan = {
         "profile": prof.name,
         "seed": opts.seed,
         "gplvm": prof.gplvm.as_dict(),
-        "train": {r: prof.train_for(r).as_dict() for r in opts.recipes},
+        "train": {r: prof.train_for(r).as_dict() for r in recipes},
     }
     plan_file = out / PLAN
     if plan_file.exists() and json.loads(plan_file.read_text()).get("plan") != json.loads(
@@ -190,7 +218,7 @@ def reproduce(
         say("fit the manifold")
         fit_run(FitOptions(out=out, data=opts.data, gplvm=prof.gplvm, force=True), on_fit)
         timings["fit"] = time.perf_counter() - t0
-    runs = [(r, v) for r in opts.recipes for v in opts.variants]
+    runs = [(r, v) for r in recipes for v in variants]
     for r, v in runs:
         t0 = time.perf_counter()
         folder = dynamics_dir(out, v, r)
@@ -220,17 +248,40 @@ def reproduce(
         ctx, result = evaluate_variant(
             out, v, labeller, prof.stabilization, prof.transition, opts.device, recipe=r
         )
-        results.append(result)
         timings[f"evaluate {name}"] = time.perf_counter() - t0
+        if v == "full":
+            t0 = time.perf_counter()
+            say(f"speed control ({r})")
+            synth = dyn_synthesizer(ctx, SynthesisConfig())
+            summary = speed_experiment(
+                frames, RealGait.of(ctx), synth, (ctx.speeds.low, ctx.speeds.high), prof.speed
+            )
+            result = replace(result, speed_control=summary)
+            timings[f"speed control ({r})"] = time.perf_counter() - t0
+        results.append(result)
         if v == "full":
             t0 = time.perf_counter()
             say(f"figures 3 and 5 ({r})")
             make_figures(ctx, out / figures_dir(r), prof.figures)
             timings[f"figures 3 and 5 ({r})"] = time.perf_counter() - t0
+    # the baseline a game developer would use, under the same speed commands and measures
+    t0 = time.perf_counter()
+    say("speed control (motion matching)")
+    speeds = (min(frames.speeds), max(frames.speeds))
+    baselines = {
+        "motion matching (baseline)": speed_experiment(
+            frames,
+            RealGait.of_frames(frames),
+            matching_synthesizer(frames, MatchingConfig()),
+            speeds,
+            prof.speed,
+        )
+    }
+    timings["speed control (motion matching)"] = time.perf_counter() - t0
     say("write the report")
     reference = _reference(frames)
     path = write_report(
-        out, prof, results, reference, labeller.sigma, timings, manifold, reused, opts.network
+        out, prof, results, reference, labeller.sigma, timings, manifold, reused, opts.network, baselines
     )
     return path
 

@@ -24,8 +24,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from ..control.context import SynthesisContext
 from ..control.schedule import ControlSegment, Start
-from ..control.synthesis import SynthesisConfig, SynthesisContext, synthesize
+from ..control.synthesis import SynthesisConfig, synthesize
+from ..features.frames import PoseFrames
+from ..mocap.kinematics import windowed_speed
 from ..mocap.motion import Motion
 from .experiments import TrialLabeller
 from .metrics import foot_skating
@@ -36,12 +39,7 @@ Array = NDArray[np.float64]
 def window_speed(motion: Motion, window: int) -> Array:
     """Per frame, the horizontal root speed over the trailing ``window`` frames (m/s); the first
     ``window`` frames use what they have (NaN for frame 0)."""
-    xz = motion.root_positions[:, [0, 2]]
-    out = np.full(motion.n_frames, np.nan)
-    for t in range(1, motion.n_frames):
-        lo = max(0, t - window)
-        out[t] = np.linalg.norm(xz[t] - xz[lo]) * motion.fps / (t - lo)
-    return out
+    return windowed_speed(motion.root_positions, motion.fps, window, centred=False)
 
 
 def settling_frame(speed: Array, target: float, tolerance: float, start: int, stop: int) -> int | None:
@@ -142,7 +140,10 @@ class RealGait:
 
     @classmethod
     def of(cls, ctx: SynthesisContext) -> RealGait:
-        f = ctx.latent.frames
+        return cls.of_frames(ctx.latent.frames)
+
+    @classmethod
+    def of_frames(cls, f: PoseFrames) -> RealGait:
         samples = tuple(GaitSample.of(f.decode_trial(name)) for name in f.names)
         rel = GaitRelation.fit(
             [s.speed for s in samples], [s.stride for s in samples], [s.cadence for s in samples]

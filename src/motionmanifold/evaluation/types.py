@@ -3,12 +3,13 @@ both, so that the report does not import the pipeline that calls it (nor the pip
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from ..control.figures import FigureOptions
 from ..dynamics.config import TrainConfig
 from ..manifold.gplvm import GPLVMConfig
 from .experiments import Stabilization, StabilizationConfig, Transition, TransitionConfig
+from .speed import SpeedExperimentConfig, SpeedSummary
 
 
 @dataclass(frozen=True)
@@ -22,6 +23,10 @@ class Profile:
     transition: TransitionConfig
     figures: FigureOptions
     tracking: TrainConfig  # the tracking recipe (dynamics/tracking.py), beside the paper's
+    speed: SpeedExperimentConfig = field(default_factory=SpeedExperimentConfig)  # the full DYN's
+    # what the profile trains when the command line names no recipe (None: every recipe, variant)
+    recipes: tuple[str, ...] | None = None
+    variants: tuple[str, ...] | None = None
 
     def train_for(self, recipe: str) -> TrainConfig:
         return self.tracking if recipe == "tracking" else self.train
@@ -40,6 +45,7 @@ class VariantResult:
     variance: float
     speed_error: float
     val_loss: float
+    speed_control: SpeedSummary | None = None  # the full DYN's (evaluation/speed.py)
 
     def scalars(self) -> dict[str, float]:
         s, t = self.stabilization, self.transition

@@ -127,15 +127,37 @@ def decode(
         raise SkeletonMismatchError(f"features have shape {f.shape}, the layout needs (N, {layout.dim})")
     if not np.all(np.isfinite(f)):
         raise SkeletonMismatchError("features hold NaN or infinite values")
-    n = f.shape[0]
     xz, theta = integrate_heading_velocities(
         f[:, FORWARD], f[:, LATERAL], f[:, YAW_RATE], fps, (start.x, start.z), start.heading
     )
-    rotations = np.broadcast_to(np.eye(3), (n, skeleton.n_joints, 3, 3)).copy()
-    rotations[:, 0] = yaw_matrix(theta) @ sixd_to_matrix(f[:, ROOT_TILT])
-    rotations[:, list(layout.joint_indices)] = sixd_to_matrix(f[:, JOINTS_START:].reshape(n, -1, 6))
+    rotations = pose_rotations(f, layout, skeleton, theta)
     root = np.stack([xz[:, 0], f[:, HEIGHT], xz[:, 1]], axis=1)
     return Motion(skeleton=skeleton, rotations=rotations, root_positions=root, fps=fps, name=name)
+
+
+def pose_rotations(features: Array, layout: FeatureLayout, skeleton: Skeleton, headings: Array) -> Array:
+    """Local joint rotations (N, J, 3, 3) of feature rows (N, D) at the given headings (N,)."""
+    f = np.asarray(features, dtype=np.float64)
+    n = f.shape[0]
+    rotations = np.broadcast_to(np.eye(3), (n, skeleton.n_joints, 3, 3)).copy()
+    rotations[:, 0] = yaw_matrix(headings) @ sixd_to_matrix(f[:, ROOT_TILT])
+    rotations[:, list(layout.joint_indices)] = sixd_to_matrix(f[:, JOINTS_START:].reshape(n, -1, 6))
+    return rotations
+
+
+def advance_root(xz: Array, heading: Array, features: Array, fps: float) -> tuple[Array, Array]:
+    """One frame of :func:`decode`'s root integration for B characters at once: ground positions
+    (B, 2 as x, z) and headings (B,) of the previous frame, this frame's feature rows (B, D) ->
+    this frame's positions and headings (the same sums as decoding the whole sequence)."""
+    f = np.asarray(features, dtype=np.float64)
+    theta = heading + f[:, YAW_RATE] / fps
+    lateral, forward = f[:, LATERAL] / fps, f[:, FORWARD] / fps
+    # yaw_matrix(theta) @ (lateral, 0, forward), written out: this runs once per frame
+    c, s = np.cos(theta), np.sin(theta)
+    out = np.empty_like(xz)
+    out[:, 0] = xz[:, 0] + (c * lateral + s * forward)
+    out[:, 1] = xz[:, 1] + (c * forward - s * lateral)
+    return out, theta
 
 
 @dataclass(frozen=True, eq=False)

@@ -68,3 +68,22 @@ def integrate_heading_velocities(
     step[0] = 0.0
     xz = np.cumsum(step[:, [0, 2]], axis=0) + np.asarray(start_xz, dtype=np.float64)
     return xz, headings
+
+
+def windowed_speed(root_positions: Array, fps: float, window: int, centred: bool = True) -> Array:
+    """Per frame, the horizontal root speed (m/s) over ``window`` frames: centred on the frame
+    (NaN where the window does not fit), or trailing (the first frames use what they have, NaN for
+    frame 0)."""
+    xz = np.asarray(root_positions, dtype=np.float64)[:, [0, 2]]
+    n = len(xz)
+    out = np.full(n, np.nan)
+    if centred:
+        half = window // 2
+        if n > 2 * half and half > 0:
+            d = np.linalg.norm(xz[2 * half :] - xz[: -2 * half], axis=1)
+            out[half : n - half] = d * fps / (2 * half)
+        return out
+    t = np.arange(1, n)
+    lo = np.maximum(0, t - window)
+    out[1:] = np.linalg.norm(xz[t] - xz[lo], axis=1) * fps / (t - lo)
+    return out

@@ -172,3 +172,34 @@ def plot_transition(
     fig.suptitle(title or "Transition under target control (cf. the paper's Fig. 5)")
     fig.tight_layout()
     save_png(fig, path)
+
+
+@dataclass(frozen=True, eq=False)
+class SpeedTrace:
+    """Commanded against achieved speed over time for one synthesis (all (T,), m/s): the command
+    (NaN where none), the centred 1-s speed of the root, and the trial speeds it blends between."""
+
+    title: str
+    fps: float
+    command: Array
+    achieved: Array
+    trial_speeds: Sequence[float] = ()
+
+
+def plot_speed_control(traces: Sequence[SpeedTrace], path: str | Path) -> None:
+    """One panel per trace: the commanded speed (dashed) and the achieved centred 1-s speed (solid)
+    over time, the trials' speeds as faint lines, and the 0.1 m/s band around the command."""
+    plt = pyplot()
+    fig, axes = plt.subplots(len(traces), 1, figsize=(10, 3.0 * len(traces)), dpi=110, squeeze=False)
+    for ax, tr in zip(axes[:, 0], traces, strict=True):
+        t = np.arange(len(tr.command)) / tr.fps
+        for sp in tr.trial_speeds:
+            ax.axhline(sp, color="0.88", lw=0.8, zorder=0)
+        ax.fill_between(t, tr.command - 0.1, tr.command + 0.1, color="tab:orange", alpha=0.15, lw=0,
+                        label="command +- 0.1 m/s")  # fmt: skip
+        ax.plot(t, tr.command, "--", color="tab:orange", lw=1.5, label="commanded")
+        ax.plot(t, tr.achieved, "-", color="k", lw=1.2, label="achieved (centred 1-s mean)")
+        ax.set(xlabel="time (s)", ylabel="forward speed (m/s)", title=tr.title)
+        ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    save_png(fig, path)

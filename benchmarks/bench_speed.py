@@ -1,0 +1,137 @@
+"""Speed as a control: does a commanded speed get walked, and with a real gait?
+
+    python benchmarks/bench_speed.py RUN [--recipe tracking] [--variant full] [--frames 1500]
+        [--commands 0.95 1.0 ...] [--starts 07_04@0.3 07_12@0.3] [--gain 0.8] [--window 1] [--open-loop]
+        [--align nearest|phase] [--blend states|projections] [--pull P] [--per-command]
+
+RUN holds a fitted manifold and a trained DYN. Printed, for the governed blend (and with
+``--open-loop`` for the blend alone, no feedback on the walked speed):
+- held speeds: each command (default 0.95, 1.00, ..., 1.85 m/s) from each start, held from frame
+  300 to --frames: the mean forward speed of the last 10 s against the command (the aim: within
+  0.05 m/s for every command), the settling time to within 0.1 m/s of it (aim <= 90 frames, 1.5 s;
+  trailing 1-s speed), stride and cadence against the real trials' speed-stride and speed-cadence
+  lines at the command (aim within 10%), foot skating against the real trials', frames off the
+  manifold;
+- ramps 1.0 -> 1.8 and 1.8 -> 1.0 m/s over 4 s: RMS error of the centred 1-s speed against the
+  command 0.5 s earlier, over the ramp and the second after it (aim <= 0.1 m/s);
+- the cost: seconds per synthesized frame per character of the batched synthesis;
+- the same for the motion-matching baseline (control/matching.py) unless ``--no-baseline``.
+For the held-out test, fit a run with ``fit --exclude 07_08``, train it, and pass ``--commands 1.35``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from motionmanifold.control.context import SynthesisContext
+from motionmanifold.control.matching import MatchingConfig
+from motionmanifold.control.schedule import parse_start
+from motionmanifold.control.speed import SpeedConfig
+from motionmanifold.control.synthesis import SynthesisConfig
+from motionmanifold.dynamics.run import load_trained
+from motionmanifold.evaluation.speed import (
+    HeldSpeed,
+    Synthesizer,
+    dyn_synthesizer,
+    held_speeds,
+    matching_synthesizer,
+    ramp_frames,
+    ramps,
+)
+from motionmanifold.evaluation.steering import RealGait
+
+DEFAULT_COMMANDS = [round(0.95 + 0.05 * k, 2) for k in range(19)]
+
+
+def held_summary(label: str, rows: list[HeldSpeed], real: RealGait, seconds: float) -> list[str]:
+    err = np.array([r.error for r in rows])
+    settle = np.array([np.inf if r.settling is None else r.settling for r in rows], dtype=np.float64)
+    gait_ok = np.array([r.stride_error <= 0.1 and r.cadence_error <= 0.1 for r in rows])
+    real_skate = [s.skating for s in real.samples]
+    skate = np.array([r.gait.skating for r in rows])
+    frames = sum(1 for _ in rows)
+    return [
+        f"{label}: {frames} syntheses",
+        f"  tail speed error: mean |e| {np.abs(err).mean():.3f} m/s, max {np.abs(err).max():.3f}, "
+        f"within 0.05 m/s {int(np.sum(np.abs(err) <= 0.05))}/{len(err)}",
+        f"  settling to 0.1 m/s: median {np.median(settle):.0f} frames, within 90 frames "
+        f"{int(np.sum(settle <= 90))}/{len(err)}, never {int(np.sum(~np.isfinite(settle)))}",
+        f"  stride and cadence within 10% of the real relation: {int(gait_ok.sum())}/{len(err)} "
+        f"(stride error median {np.nanmedian([r.stride_error for r in rows]):.1%}, cadence "
+        f"{np.nanmedian([r.cadence_error for r in rows]):.1%}; NaN: no periodic leg swing)",
+        f"  foot skating {skate.mean():.3f} (max {skate.max():.3f}; real trials {min(real_skate):.3f}-"
+        f"{max(real_skate):.3f}); off-manifold frames {sum(r.off_manifold for r in rows)}; all finite "
+        f"{all(r.finite for r in rows)}",
+        f"  cost {seconds * 1e3:.3f} ms per frame per character (batched)",
+    ]
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run", type=Path)
+    p.add_argument("--recipe", default="tracking")
+    p.add_argument("--variant", default="full")
+    p.add_argument("--frames", type=int, default=1500)
+    p.add_argument("--commands", type=float, nargs="+", default=DEFAULT_COMMANDS)
+    p.add_argument("--starts", nargs="+", default=["07_04@0.3", "07_12@0.3"])
+    p.add_argument("--gain", type=float, default=SpeedConfig().gain)
+    p.add_argument("--open-loop", action="store_true", help="also the blend without the governor")
+    p.add_argument("--align", default=SpeedConfig().align, choices=["nearest", "phase"])
+    p.add_argument("--blend", default=SpeedConfig().blend, choices=["states", "projections"])
+    p.add_argument("--pull", type=float, default=SpeedConfig().pull)
+    p.add_argument("--window", type=float, default=SpeedConfig().window, help="governor's window (s)")
+    p.add_argument("--per-command", action="store_true", help="print every synthesis")
+    p.add_argument("--no-baseline", action="store_true", help="skip the motion-matching rows")
+    p.add_argument("--mm-trajectory-weight", type=float, default=MatchingConfig().trajectory_weight)
+    args = p.parse_args()
+
+    trained = load_trained(args.run, args.variant, "cpu", args.recipe)
+    ctx = SynthesisContext.for_trained(trained)
+    frames = ctx.latent.frames
+    real = RealGait.of(ctx)
+    starts = [parse_start(s) for s in args.starts]
+    print(
+        f"{args.run}: {args.variant}, {args.recipe} recipe; "
+        f"trials {ctx.speeds.low:.2f}-{ctx.speeds.high:.2f} m/s; torch {torch.get_num_threads()} threads"
+    )
+    base = SpeedConfig(gain=args.gain, window=args.window, align=args.align, blend=args.blend, pull=args.pull)
+    modes: list[tuple[str, Synthesizer]] = [
+        ("governed blend", dyn_synthesizer(ctx, SynthesisConfig(speed=base)))
+    ]
+    if args.open_loop:
+        open_loop = SynthesisConfig(speed=replace(base, feedback=False))
+        modes.append(("blend alone (open loop)", dyn_synthesizer(ctx, open_loop)))
+    if not args.no_baseline:
+        mm_cfg = MatchingConfig(trajectory_weight=args.mm_trajectory_weight)
+        modes.append(("motion matching (baseline)", matching_synthesizer(frames, mm_cfg)))
+    length = max(args.frames, ramp_frames(frames.fps))
+    for label, synth in modes:
+        t0 = time.perf_counter()
+        rows = held_speeds(frames, real, synth, starts, args.commands, args.frames)
+        seconds = (time.perf_counter() - t0) / (args.frames * len(rows))
+        for line in held_summary(label, rows, real, seconds):
+            print(line)
+        if args.per_command:
+            for r in rows:
+                settle = "never" if r.settling is None else f"{r.settling:4d}"
+                print(
+                    f"    {r.start:<11} {r.command:4.2f} m/s -> {r.tail_speed:5.3f} ({r.error:+.3f}) "
+                    f"settle {settle}  stride {r.gait.stride:4.2f} m ({r.stride_error:5.1%})  cadence "
+                    f"{r.gait.cadence:5.1f}/min ({r.cadence_error:5.1%})  skating {r.gait.skating:.3f}  "
+                    f"off {r.off_manifold}"
+                )
+        for r in ramps(frames, synth, starts, [(1.0, 1.8), (1.8, 1.0)], length):
+            print(
+                f"  ramp {r.from_speed:.1f} -> {r.to_speed:.1f} m/s over 4 s from {r.start}: "
+                f"RMS {r.rms:.3f} m/s"
+            )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,111 @@
+"""What synthesis needs besides the network: the latent space, its decoder and the control tracks
+(every training trial, and any motion file added as a target), each row's latent, Psi input
+projections and gait phase, and the trials' speeds for speed control."""
+
+from __future__ import annotations
+
+from functools import cached_property
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from ..dynamics.data import FrameTables, history_index
+from ..dynamics.latent import LatentSpace
+from ..dynamics.network import DYN
+from ..dynamics.run import TrainedDynamics
+from ..dynamics.streaming import StreamingDYN
+from ..dynamics.tracking import TrackTable
+from ..dynamics.train import median_step
+from ..errors import MotionManifoldError
+from .phase import GaitPhases
+from .schedule import Start, start_row
+from .speed import SpeedMap
+from .targets import FileTarget
+
+Array = NDArray[np.float64]
+
+
+class SynthesisContext:
+    """What synthesis needs besides the network: the latent space, its decoder, and the control
+    tracks: every training trial, and any target file added with :meth:`add_target` after them,
+    with their rows' latents (``track_X``) and Psi input projections (target control looks them
+    up instead of re-embedding) and gait phases."""
+
+    def __init__(
+        self, model: DYN, latent: LatentSpace, phases: GaitPhases | None = None, recipe: str = "paper"
+    ) -> None:
+        self.model = model.eval()
+        self.latent = latent
+        self.recipe = recipe
+        self.phases = GaitPhases.from_frames(latent.frames) if phases is None else phases
+        self.device = next(model.parameters()).device
+        tables = FrameTables.build(latent, self.device)
+        self.X = tables.X
+        self.net = StreamingDYN(model, latent.decoder)
+        with torch.inference_mode():
+            self.projected = self.net.embed(tables.X, tables.FX_in)[1]
+            far = torch.full((1, latent.dim), 1e3, dtype=torch.float64, device=self.device)
+            self.prior_variance = float(latent.decoder.decode_variance(far)[0])
+        self.data_step = median_step(latent)
+        self.track_names: list[str] = list(latent.frames.names)
+        self.track_X = self.X
+        self.tracks = TrackTable.build(latent.frames.bounds, self.n, self.device)
+
+    @cached_property
+    def speeds(self) -> SpeedMap:
+        """The training trials' speeds, for speed control (which blends their tracks, not those of
+        added target files): each trial's mean forward root velocity, what the governor measures."""
+        return SpeedMap.of(self.latent.frames.speeds)
+
+    def track_index(self, name: str) -> int:
+        if name not in self.track_names:
+            raise MotionManifoldError(f"no control track {name!r} (trials: {', '.join(self.track_names)})")
+        return self.track_names.index(name)
+
+    def add_target(self, target: FileTarget) -> None:
+        """Make a target file's projected path a control track named ``target.name``."""
+        if target.name in self.track_names:
+            return
+        if target.phase is None and self.recipe == "paper":
+            raise MotionManifoldError(
+                f"--control target {target.name}: fewer than two right-foot touch-downs, so no gait phase "
+                "to align the paper recipe's track to"
+            )
+        x = torch.as_tensor(target.latents, dtype=torch.float32, device=self.device)
+        with torch.inference_mode():
+            self.projected = torch.cat([self.projected, self.net.embed_window(x)])
+        self.track_X = torch.cat([self.track_X, x])
+        bounds = (*self.phases.bounds, self.phases.bounds[-1] + len(x))
+        phase = target.phase if target.phase is not None else np.zeros(len(x))
+        self.phases = GaitPhases(
+            np.concatenate([self.phases.phase, phase]), bounds, np.append(self.phases.periods, target.period)
+        )
+        self.tracks = TrackTable.build(bounds, self.n, self.device)
+        self.track_names.append(target.name)
+
+    @classmethod
+    def for_trained(cls, trained: TrainedDynamics, phases: GaitPhases | None = None) -> SynthesisContext:
+        """The context of a finished training, with its recipe's track rule."""
+        return cls(trained.model, trained.latent, phases, trained.recipe)
+
+    @property
+    def n(self) -> int:
+        return self.model.cfg.n_control
+
+    def start_row(self, start: Start) -> int:
+        f = self.latent.frames
+        return start_row(f.names, f.bounds, start)
+
+    def history(self, start: Start) -> torch.Tensor:
+        """The n states up to the start (clamped at the trial's first frame), or a point repeated."""
+        if start.point is not None:
+            return torch.as_tensor(start.point, dtype=torch.float32).expand(self.n, -1).to(self.device)
+        row = self.start_row(start)
+        k = self.latent.frames.index(start.trial or "")
+        return self.X[torch.as_tensor(history_index(self.latent.frames.bounds[k], row, self.n))]
+
+    def current_phase(self, x: torch.Tensor) -> Array:
+        """Gait phase of the training frame nearest to each latent state (B, d)."""
+        nearest = torch.cdist(x.float(), self.X).argmin(dim=1).cpu().numpy()  # training rows only
+        return np.asarray(self.phases.phase[nearest], dtype=np.float64)

@@ -1,0 +1,212 @@
+"""Speed as a control: a commanded forward speed (m/s) -> control states, beyond the paper.
+
+The training trials walk at a few discrete speeds (subject 07: 12 trials, 0.91-1.91 m/s). A speed
+between two of them is reached by blending: the control states are the weighted mean of the two
+bracketing trials' control windows (each aligned, as a trial target's track is, to its row nearest
+the character's state), weighted by where the speed lies between the two trials' speeds. The
+network then walks at roughly, not exactly, that speed: steering by a trial alone settles within
+10% of it, and a blend is only as exact as the network's response to it. So the blend is driven by
+a governor, an integral controller on the speed the character actually walks: the decoded forward
+root velocity averaged over the trailing ``window`` seconds (about a stride, which averages out the
+within-stride oscillation). The governor moves the speed at which the blend is evaluated until
+the walked speed meets the command; it is clamped to the trials' range (to a margin beyond it with
+``extrapolate``), so it cannot wind up past what the tracks can give.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import MotionManifoldError
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SpeedConfig:
+    gain: float = 0.8  # governor's integral gain (1/s): the blend speed moves gain x error per second
+    window: float = 1.0  # seconds of decoded forward velocity the walked speed is averaged over
+    feedback: bool = True  # False: the blend alone (open loop), for comparison
+    extrapolate: bool = False  # accept commands outside the trials' range (blend weights beyond 0..1)
+    margin: float = 0.25  # how far beyond the trials' range (fraction of it) the governor may go
+    # how the second trial's window is aligned: "nearest" (its row nearest the character's state,
+    # as the first's) or "phase" (its row at the gait phase of the first's row)
+    align: str = "nearest"
+    # what is blended: the latent "states" of the two windows (then embedded, as any control
+    # states), or their Psi input "projections" (no decoding: cheaper, not the same function)
+    blend: str = "states"
+    # like SynthesisConfig.track_gain for a trial: each new state moves this fraction of the way
+    # to the blend of the two windows' next rows (0: DYN alone)
+    pull: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.gain) and self.gain >= 0):
+            raise MotionManifoldError(f"speed governor gain must be >= 0, got {self.gain}")
+        if not (math.isfinite(self.window) and self.window > 0):
+            raise MotionManifoldError(f"speed window must be > 0 s, got {self.window}")
+        if self.blend not in ("states", "projections"):
+            raise MotionManifoldError(f"speed blend must be states or projections, got {self.blend!r}")
+        if not 0.0 <= self.pull <= 1.0:
+            raise MotionManifoldError(f"speed pull must be in [0, 1], got {self.pull}")
+        if self.align not in ("nearest", "phase"):
+            raise MotionManifoldError(f"speed alignment must be nearest or phase, got {self.align!r}")
+        if not (math.isfinite(self.margin) and self.margin >= 0):
+            raise MotionManifoldError(f"speed margin must be >= 0, got {self.margin}")
+
+
+@dataclass(frozen=True)
+class SpeedTarget:
+    """A commanded speed: ``start`` m/s at the command's first frame, ramping linearly to ``end``
+    over ``ramp`` frames and held there (``ramp`` 0: ``end`` at once)."""
+
+    start: float
+    end: float
+    ramp: int = 0
+
+    def __post_init__(self) -> None:
+        for v in (self.start, self.end):
+            if not (math.isfinite(v) and v > 0):
+                raise MotionManifoldError(f"a commanded speed must be a positive number of m/s, got {v}")
+        if self.ramp < 0:
+            raise MotionManifoldError(f"a speed ramp must last >= 0 frames, got {self.ramp}")
+
+    @classmethod
+    def hold(cls, speed: float) -> SpeedTarget:
+        return cls(speed, speed)
+
+    def at(self, k: int) -> float:
+        """The commanded speed k frames after the command started."""
+        if self.ramp == 0 or k >= self.ramp:
+            return self.end
+        return self.start + (self.end - self.start) * max(k, 0) / self.ramp
+
+    @property
+    def spec(self) -> str:
+        """As written on the command line (``speed=1.4`` or ``speed=1..1.8``, the ramp as +COUNT)."""
+        if self.start == self.end:
+            return f"speed={round(self.end, 3):g}"
+        return f"speed={round(self.start, 3):g}..{round(self.end, 3):g}"
+
+
+def parse_speed(text: str, count: int | None, what: str) -> SpeedTarget:
+    """``speed=1.43`` or ``speed=1.0..1.8`` (then ``count`` is the ramp's length in frames)."""
+    body = text.partition("=")[2]
+    lo, dots, hi = body.partition("..")
+    try:
+        a = float(lo)
+        b = float(hi) if dots else a
+    except ValueError:
+        raise MotionManifoldError(f"{what}: expected speed=M/S or speed=FROM..TO, got {text!r}") from None
+    if dots and count is None:
+        raise MotionManifoldError(f"{what}: a speed ramp needs its length, e.g. {text}+240 (frames)")
+    return SpeedTarget(a, b, count if dots and count is not None else 0)
+
+
+@dataclass(frozen=True)
+class SpeedMap:
+    """The control tracks' speeds (m/s), ascending, and which track each is: a speed -> the two
+    tracks that bracket it and the blend weight of the faster one."""
+
+    speeds: tuple[float, ...]
+    tracks: tuple[int, ...]
+
+    @classmethod
+    def of(cls, speeds: Sequence[float]) -> SpeedMap:
+        if len(speeds) < 2:
+            raise MotionManifoldError("speed control needs at least two trials of different speeds")
+        order = np.argsort(np.asarray(speeds, dtype=np.float64), kind="stable")
+        s = tuple(float(speeds[i]) for i in order)
+        if s[-1] - s[0] <= 0:
+            raise MotionManifoldError("speed control needs trials of different speeds")
+        return cls(s, tuple(int(i) for i in order))
+
+    @property
+    def low(self) -> float:
+        return self.speeds[0]
+
+    @property
+    def high(self) -> float:
+        return self.speeds[-1]
+
+    def check(self, speed: float, what: str, extrapolate: bool) -> None:
+        """Refuse a command outside the trials' range unless extrapolating."""
+        if not extrapolate and not (self.low <= speed <= self.high):
+            raise MotionManifoldError(
+                f"{what}: {speed:g} m/s is outside the trials' speeds {self.low:.2f}-{self.high:.2f} m/s "
+                "(--extrapolate to try anyway)"
+            )
+
+    def bracket(self, speed: Array) -> tuple[NDArray[np.int64], NDArray[np.int64], Array]:
+        """For each speed (B,): the slower and faster bracketing tracks and the faster one's weight
+        (in [0, 1] inside the range; beyond it, the end pair's weight extrapolated linearly)."""
+        s = np.asarray(self.speeds)
+        v = np.asarray(speed, dtype=np.float64)
+        hi = np.clip(np.searchsorted(s, v, side="right"), 1, len(s) - 1)
+        lo = hi - 1
+        # equal speeds of two trials: weight 0, the slower one
+        span = s[hi] - s[lo]
+        w = np.where(span > 0, (v - s[lo]) / np.where(span > 0, span, 1.0), 0.0)
+        t = np.asarray(self.tracks)
+        return t[lo], t[hi], w
+
+
+class WalkedSpeed:
+    """Each character's forward speed over a trailing window: the mean of the decoded forward root
+    velocity of its last ``length`` frames."""
+
+    def __init__(self, batch: int, length: int) -> None:
+        if length < 1:
+            raise MotionManifoldError(f"a speed window needs >= 1 frame, got {length}")
+        self.length = length
+        self._walked = np.zeros((length, batch))
+        self._sum = np.zeros(batch)
+        self._slot = 0
+        self._count = 0  # frames in the window (up to its length)
+
+    def observe(self, forward: Array) -> None:
+        """One frame's forward root velocity (B,) in m/s, for every character."""
+        self._sum += forward - self._walked[self._slot]
+        self._walked[self._slot] = forward
+        self._slot = (self._slot + 1) % self.length
+        self._count = min(self._count + 1, self.length)
+        if self._slot == 0:  # once a window, the exact sum: the running one gathers rounding
+            self._sum = self._walked.sum(axis=0)
+
+    def mean(self) -> Array:
+        """(B,) m/s; NaN before the first frame."""
+        if self._count == 0:
+            return np.full(self._walked.shape[1], np.nan)
+        return self._sum / self._count
+
+
+class SpeedGovernor:
+    """Per character, the integral state of the blend speed (see the module)."""
+
+    def __init__(self, batch: int, fps: float, cfg: SpeedConfig, speed_map: SpeedMap) -> None:
+        self.cfg = cfg
+        self.fps = fps
+        self.offset = np.zeros(batch)  # blend speed - command, the integral state
+        lo, hi = speed_map.low, speed_map.high
+        reach = cfg.margin * (hi - lo) if cfg.extrapolate else 0.0
+        self.bounds = (lo - reach, hi + reach)
+
+    def reset(self, chars: NDArray[np.int64]) -> None:
+        """A new speed command after another kind of control: the integral starts from 0."""
+        self.offset[chars] = 0.0
+
+    def blend_speed(self, chars: NDArray[np.int64], command: Array, walked: Array) -> Array:
+        """The speed (len(chars),) at which to blend the tracks for these characters this frame,
+        after moving each one's integral by the error between its command and walked speed
+        (both (len(chars),))."""
+        if self.cfg.feedback and self.cfg.gain > 0:
+            error = np.where(np.isfinite(walked), command - walked, 0.0)
+            self.offset[chars] += self.cfg.gain * error / self.fps
+        lo, hi = self.bounds
+        blend = np.clip(command + self.offset[chars], lo, hi)
+        self.offset[chars] = blend - command  # anti-windup: the integral stops at the bounds
+        return np.asarray(blend, dtype=np.float64)

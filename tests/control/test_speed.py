@@ -1,0 +1,175 @@
+"""Speed as a control: command parsing, the blend of the bracketing trials' tracks, the governor on
+the walked speed, and synthesis under speed commands."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from motionmanifold.control.context import SynthesisContext
+from motionmanifold.control.driver import Driver, SpeedCommand, TrackCommand
+from motionmanifold.control.schedule import ControlSegment, Start, parse_control
+from motionmanifold.control.speed import SpeedConfig, SpeedGovernor, SpeedMap, SpeedTarget, WalkedSpeed
+from motionmanifold.control.synthesis import SynthesisConfig, synthesize
+from motionmanifold.dynamics.run import TrainedDynamics
+from motionmanifold.errors import MotionManifoldError
+
+
+def test_speed_segments_parse_hold_and_ramp() -> None:
+    held = parse_control("300:speed=1.43")
+    assert held.speed == SpeedTarget(1.43, 1.43, 0) and held.count is None and held.spec == "300:speed=1.43"
+    timed = parse_control("300:speed=1.43+100")
+    assert timed.count == 100 and timed.speed is not None and timed.speed.ramp == 0
+    ramp = parse_control("300:speed=1.0..1.8+240")
+    # a ramp's count is its length; the segment itself holds on to the next one or the end
+    assert ramp.speed == SpeedTarget(1.0, 1.8, 240) and ramp.count is None
+    assert ramp.spec == "300:speed=1..1.8+240" and ramp.target == "speed=1..1.8"
+    for bad, words in [
+        ("300:speed=1.0..1.8", "needs its length"),
+        ("300:speed=fast", "expected speed=M/S"),
+        ("300:speed=-1", "positive number"),
+        ("300:speed=nan", "positive number"),
+    ]:
+        with pytest.raises(MotionManifoldError, match=words):
+            parse_control(bad)
+
+
+def test_a_ramp_is_linear_then_held() -> None:
+    r = SpeedTarget(1.0, 1.8, 4)
+    assert [r.at(k) for k in range(7)] == pytest.approx([1.0, 1.2, 1.4, 1.6, 1.8, 1.8, 1.8])
+    assert SpeedTarget.hold(1.3).at(0) == 1.3
+
+
+def test_speed_map_brackets_and_refuses_outside_the_range() -> None:
+    m = SpeedMap.of([1.5, 1.0, 2.0])  # tracks 0, 1, 2 at these speeds
+    assert m.speeds == (1.0, 1.5, 2.0) and m.tracks == (1, 0, 2)
+    slow, fast, w = m.bracket(np.array([1.0, 1.25, 1.5, 1.9, 2.0, 2.5, 0.5]))
+    assert slow.tolist() == [1, 1, 0, 0, 0, 0, 1] and fast.tolist() == [0, 0, 2, 2, 2, 2, 0]
+    # inside the range the faster track's weight; beyond it the end pair's, extrapolated
+    assert w == pytest.approx([0.0, 0.5, 0.0, 0.8, 1.0, 2.0, -1.0])
+    m.check(1.2, "x", extrapolate=False)
+    with pytest.raises(MotionManifoldError, match=r"2.5 m/s is outside the trials' speeds 1.00-2.00 m/s"):
+        m.check(2.5, "--control 300:speed=2.5", extrapolate=False)
+    m.check(2.5, "x", extrapolate=True)
+    with pytest.raises(MotionManifoldError, match="at least two"):
+        SpeedMap.of([1.0])
+
+
+def test_walked_speed_is_the_mean_of_the_trailing_window() -> None:
+    w = WalkedSpeed(batch=2, length=3)
+    assert np.isnan(w.mean()).all()
+    w.observe(np.array([1.0, 2.0]))
+    assert w.mean() == pytest.approx([1.0, 2.0])
+    for v in (2.0, 3.0, 4.0):
+        w.observe(np.array([v, 0.0]))
+    assert w.mean() == pytest.approx([3.0, 0.0])  # the last three frames only
+
+
+def plant(blend: float, walked: float, fps: float) -> float:
+    """A walker that reaches 0.8 x the blend speed + 0.1 m/s with a 0.5-s lag."""
+    return walked + (0.8 * blend + 0.1 - walked) / (0.5 * fps)
+
+
+def test_governor_corrects_a_biased_response_and_stops_at_the_range() -> None:
+    fps, cfg = 60.0, SpeedConfig(gain=0.8)
+    m = SpeedMap.of([0.9, 1.9])
+    for command in (1.1, 1.3, 1.5):  # blend speeds 1.25, 1.5, 1.75: inside the range
+        gov, walked = SpeedGovernor(1, fps, cfg, m), 1.0
+        for _ in range(int(30 * fps)):
+            blend = gov.blend_speed(np.array([0]), np.array([command]), np.array([walked]))
+            walked = plant(float(blend[0]), walked, fps)
+        assert walked == pytest.approx(command, abs=0.01)
+        assert float(blend[0]) == pytest.approx((command - 0.1) / 0.8, abs=0.02)
+    # the plant cannot reach 1.85 inside the range: the blend stops at the fastest trial, no windup
+    gov, walked = SpeedGovernor(1, fps, cfg, m), 1.0
+    for _ in range(int(30 * fps)):
+        blend = gov.blend_speed(np.array([0]), np.array([1.85]), np.array([walked]))
+        walked = plant(float(blend[0]), walked, fps)
+    assert float(blend[0]) == pytest.approx(1.9) and gov.offset[0] == pytest.approx(1.9 - 1.85)
+    # open loop: the blend is the command
+    gov = SpeedGovernor(1, fps, SpeedConfig(feedback=False), m)
+    assert gov.blend_speed(np.array([0]), np.array([1.3]), np.array([0.5]))[0] == pytest.approx(1.3)
+
+
+@pytest.mark.parametrize("align", ["nearest", "phase"])
+def test_speed_control_states_blend_the_bracketing_trials_windows(
+    trained: TrainedDynamics, align: str
+) -> None:
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    lo, hi = ctx.speeds.low, ctx.speeds.high
+    command = lo + 0.3 * (hi - lo)
+    driver = Driver(
+        ctx, ctx.history(Start("07_04", 0.3))[None], speed=SpeedConfig(feedback=False, align=align)
+    )
+    driver.command(0, SpeedCommand(SpeedTarget.hold(command), "speed"))
+    seen: list[torch.Tensor] = []
+    original = driver.controller.step
+
+    def step(target=None, mask=None, pull=None):  # type: ignore[no-untyped-def]
+        seen.append(target.states.clone())
+        return original(target, mask, pull)
+
+    driver.controller.step = step  # type: ignore[method-assign]
+    for _ in range(5):
+        x = driver.controller.x.clone()
+        driver.step()
+        slow, fast = ctx.speeds.bracket(np.array([command]))[:2]
+        rows = [int(ctx.tracks.align(x, torch.as_tensor(t), ctx.track_X)[0]) for t in (slow, fast)]
+        if align == "phase":  # the slower trial leads (weight 0.3 < 0.5); the faster follows its phase
+            rows[1] = ctx.phases.align(int(fast[0]), float(ctx.phases.phase[rows[0]]), ctx.n)
+        a, b = (ctx.track_X[ctx.tracks.history[r]] for r in rows)
+        assert torch.allclose(seen[-1][0], torch.lerp(a, b, 0.3), atol=1e-5)
+        assert not torch.allclose(a, b)  # the two windows differ: the blend is not vacuous
+    assert driver.blend_speed[0] == pytest.approx(command)
+    assert np.isfinite(driver.walked_speed()).all()
+
+
+def test_synthesis_under_speed_commands_labels_holds_and_refuses(trained: TrainedDynamics) -> None:
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    mid = round((ctx.speeds.low + ctx.speeds.high) / 2, 2)
+    ramp = parse_control(f"30:speed={ctx.speeds.low + 0.1:.2f}..{mid}+20")
+    schedule = [ramp, parse_control("80:07_12+10")]
+    cfg = SynthesisConfig(frames=120)
+    syn = synthesize(ctx, [Start("07_04", 0.3)], [schedule], cfg)
+    labels = syn.control[0]
+    assert set(labels[30:80]) == {ramp.target} and set(labels[80:90]) == {"07_12"} and labels[29] == ""
+    held = synthesize(ctx, [Start("07_04", 0.3)], [[ControlSegment(30, 20, speed=SpeedTarget.hold(mid))]],
+                      SynthesisConfig(frames=80, default="hold"))  # fmt: skip
+    assert held.control[0][1] == "hold 07_04" and set(held.control[0][50:]) == {f"hold speed={mid:g}"}
+    fast = ctx.speeds.high + 0.5
+    with pytest.raises(MotionManifoldError, match=r"--control 30:speed=.*outside the trials' speeds"):
+        synthesize(ctx, [Start("07_04", 0.3)], [[parse_control(f"30:speed={fast}")]], cfg)
+    out = synthesize(
+        ctx, [Start("07_04", 0.3)], [[parse_control(f"30:speed={fast}")]],
+        SynthesisConfig(frames=120, speed=SpeedConfig(extrapolate=True)),
+    )  # fmt: skip
+    assert np.isfinite(out.poses).all()
+
+
+def test_a_ramp_given_again_starts_again_and_the_governor_resets_only_from_other_control(
+    trained: TrainedDynamics,
+) -> None:
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    lo, hi = ctx.speeds.low, ctx.speeds.high
+    a, b = round(lo + 0.2 * (hi - lo), 2), round(lo + 0.6 * (hi - lo), 2)
+    ramp = f"speed={a}..{b}+20"
+    schedule = [parse_control(f"10:{ramp}"), parse_control(f"40:{ramp}")]
+    syn = synthesize(ctx, [Start("07_04", 0.3)], [schedule], SynthesisConfig(frames=80))
+    assert syn.speed_command is not None
+    c = syn.speed_command[0]
+    assert c[10] == pytest.approx(a) and c[39] == pytest.approx(b)
+    assert c[40] == pytest.approx(a) and c[50] == pytest.approx((a + b) / 2)  # the second ramp restarts
+    driver = Driver(ctx, ctx.history(Start("07_04", 0.3))[None])
+    driver.command(0, SpeedCommand(SpeedTarget.hold(a), "a"))
+    for _ in range(30):
+        driver.step()
+    offset = float(driver.governor.offset[0])
+    assert offset != 0.0
+    driver.command(0, SpeedCommand(SpeedTarget.hold(b), "b"))  # speed to speed: the integral carries on
+    assert driver.governor.offset[0] == offset
+    driver.command(0, TrackCommand(0, "07_04"))
+    driver.step()
+    assert np.isnan(driver.blend_speed[0])  # not under a speed command any more
+    driver.command(0, SpeedCommand(SpeedTarget.hold(b), "b"))  # from a track: the integral restarts
+    assert driver.governor.offset[0] == 0.0

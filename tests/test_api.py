@@ -1,0 +1,225 @@
+"""The public Python API: one call each to load, start, command, step and export, the same motion
+as the schedule-driven synthesis, and one-line errors for bad arguments."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import motionmanifold as mm
+from motionmanifold.control.context import SynthesisContext
+from motionmanifold.control.schedule import ControlSegment, Start
+from motionmanifold.control.speed import SpeedTarget
+from motionmanifold.control.synthesis import SynthesisConfig, synthesize, to_motion
+from motionmanifold.mocap.bvh import read_bvh
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def run(trained_run: Path) -> mm.Run:
+    return mm.load(trained_run)
+
+
+def frames_of(crowd: mm.Crowd, steps: int) -> list[mm.Frame]:
+    return [crowd.frame, *crowd.run(steps)]
+
+
+def test_the_package_exports_the_api_lazily() -> None:
+    assert mm.load is mm.api.load and issubclass(mm.MotionManifoldError, Exception)
+    with pytest.raises(AttributeError):
+        _ = mm.no_such_name  # type: ignore[attr-defined]
+
+
+def test_load_checks_the_run(tmp_path: Path, trained_run: Path) -> None:
+    with pytest.raises(mm.MotionManifoldError, match="no such run folder"):
+        mm.load(tmp_path / "missing")
+    with pytest.raises(mm.MotionManifoldError, match=r"no manifold\.npz"):
+        mm.load(tmp_path)
+    with pytest.raises(mm.MotionManifoldError, match="no trained model"):
+        mm.load(trained_run, variant="no-attention")
+    run = mm.load(trained_run)
+    assert run.recipe == "tracking" and run.trials == ("07_04", "07_12") and run.fps == 60.0
+    lo, hi = run.speed_range
+    assert 0.8 < lo < 1.0 < 1.8 < hi < 2.0
+
+
+def test_a_sequence_of_commands_under_hold_is_the_synthesis_of_its_schedule(run: mm.Run) -> None:
+    """Trial, release (hold it), speed, then a ramp from that speed: the crowd and `synthesize`
+    under the same schedule with default "hold" make the same frames."""
+    lo, hi = run.speed_range
+    v1, v2 = round(lo + 0.3 * (hi - lo), 2), round(lo + 0.7 * (hi - lo), 2)
+    crowd = run.controller(starts=["07_04@0.3"], default="hold")
+    frames = [crowd.frame]
+    crowd.set_target("07_12")
+    frames += crowd.run(10)
+    crowd.release()
+    frames += crowd.run(10)
+    assert crowd.commands() == ["hold 07_12"]
+    crowd.set_speed(v1)
+    frames += crowd.run(10)
+    crowd.set_speed(v2, over=0.5)
+    frames += crowd.run(40)
+    schedule = [
+        ControlSegment(1, 10, trial="07_12"),
+        ControlSegment(21, 10, speed=SpeedTarget.hold(v1)),
+        ControlSegment(31, None, speed=SpeedTarget(v1, v2, 30)),
+    ]
+    syn = synthesize(run.ctx, [Start("07_04", 0.3)], [schedule], SynthesisConfig(frames=71, default="hold"))
+    assert np.allclose(np.stack([f.latent[0] for f in frames]), syn.latents[0], atol=1e-6)
+    assert syn.control[0][15] == "hold 07_12" and syn.speed_command is not None
+    assert syn.speed_command[0][31] == pytest.approx(v1) and syn.speed_command[0][61:] == pytest.approx(v2)
+
+
+@pytest.mark.parametrize("command", ["default", "target", "speed"])
+def test_stepping_the_crowd_is_the_synthesis_of_the_same_schedule(run: mm.Run, command: str) -> None:
+    """The API and `synthesize` run the same Algorithm 1: equal latents, poses, roots and joints."""
+    steps, mid = 40, round(sum(run.speed_range) / 2, 2)
+    crowd = run.controller(starts=["07_04@0.3", "07_12@0.5"])
+    schedules: list[list[ControlSegment]] = [[], []]
+    if command == "target":
+        crowd.set_target(["07_12", None])
+        schedules[0] = [ControlSegment(1, None, trial="07_12")]
+    elif command == "speed":
+        crowd.set_speed([mid, None])
+        schedules[0] = [ControlSegment(1, None, speed=SpeedTarget.hold(mid))]
+    frames = frames_of(crowd, steps)
+    assert len(frames) == steps + 1 and crowd.commands()[1] == ""
+    ctx: SynthesisContext = run.ctx
+    syn = synthesize(
+        ctx, [Start("07_04", 0.3), Start("07_12", 0.5)], schedules, SynthesisConfig(frames=steps + 1)
+    )
+    latents = np.stack([f.latent for f in frames], axis=1)
+    poses = np.stack([f.pose for f in frames], axis=1)
+    assert np.allclose(latents, syn.latents, atol=1e-6) and np.allclose(poses, syn.poses, atol=1e-6)
+    for b in range(2):
+        motion = to_motion(ctx, syn, b)
+        roots = np.stack([f.root[b] for f in frames])
+        assert np.allclose(roots, motion.root_positions, atol=1e-9)
+        assert np.allclose(frames[-1].joints[b], motion.joint_positions()[-1], atol=1e-9)
+        assert np.allclose(run.to_motion(frames, b).root_positions, motion.root_positions, atol=1e-9)
+    assert frames[-1].joints.shape == (2, run.skeleton.n_joints, 3)
+    assert np.linalg.norm(frames[-1].root[0] - frames[0].root[0]) > 0.1  # it walked
+
+
+def test_speed_ramps_from_the_walked_speed_and_commands_are_reported(run: mm.Run) -> None:
+    crowd = run.controller(starts="07_04@0.3")
+    crowd.run(70)
+    lo, hi = run.speed_range
+    walked = float(np.clip(crowd.frame.speed[0], lo, hi))  # a ramp starts inside the trials' range
+    crowd.set_speed(1.6, over=1.0)
+    assert crowd.commands() == [f"speed={round(walked, 3):g}..1.6"]
+    crowd.run(30)
+    assert crowd.driver.commanded_speed(0) == pytest.approx(walked + (1.6 - walked) * 30 / 60)
+    crowd.set_target([[0.0] * run.ctx.latent.dim])
+    assert crowd.commands() == [",".join(["0"] * run.ctx.latent.dim)]
+    crowd.release()
+    assert crowd.commands() == [""]
+
+
+def test_default_hold_keeps_the_start_trial_and_the_last_command(run: mm.Run) -> None:
+    crowd = run.controller(starts=["07_04@0.3", "07_12@0.1"], default="hold")
+    assert crowd.commands() == ["hold 07_04", "hold 07_12"]
+    crowd.set_speed([1.5, None])
+    crowd.step()
+    crowd.release()
+    assert crowd.commands() == ["hold speed=1.5", "hold 07_12"]
+
+
+def test_placement_moves_and_turns_each_character(run: mm.Run) -> None:
+    a = run.controller(starts=["07_04@0.3"])
+    b = run.controller(starts=["07_04@0.3"], positions=[(2.0, -1.0)], headings=[np.pi / 2])
+    fa, fb = frames_of(a, 30), frames_of(b, 30)
+    assert fb[0].root[0, [0, 2]] == pytest.approx([2.0, -1.0])
+    da = fa[-1].root[0] - fa[0].root[0]
+    db = fb[-1].root[0] - fb[0].root[0]
+    # the same walk, turned by 90 degrees about y: (x, z) -> (z, -x)
+    assert db[[0, 2]] == pytest.approx([da[2], -da[0]], abs=1e-9)
+
+
+def test_write_bvh_round_trips(run: mm.Run, tmp_path: Path) -> None:
+    crowd = run.controller(starts=["07_04@0.3", "07_12@0.5"])
+    frames = frames_of(crowd, 50)
+    out = run.write_bvh(tmp_path / "walk.bvh", frames, character=1)
+    back = read_bvh(out)
+    assert back.n_frames == 51 and back.fps == pytest.approx(60.0)
+    assert np.allclose(back.joint_positions()[-1], frames[-1].joints[1], atol=1e-4)
+    with pytest.raises(mm.MotionManifoldError, match="does not exist"):
+        run.write_bvh(tmp_path / "nope" / "a.bvh", frames)
+    with pytest.raises(mm.MotionManifoldError, match=r"name a \.bvh file"):
+        run.write_bvh(tmp_path / "a.txt", frames)
+    with pytest.raises(mm.MotionManifoldError, match="no character 2"):
+        run.to_motion(frames, 2)
+
+
+def test_bad_arguments_get_one_line_errors(run: mm.Run) -> None:
+    for starts, words in [
+        ([], "starts is empty"),
+        (["07_99@0.3"], "no trial '07_99'"),
+        (["07_04@1.5"], "phase"),
+    ]:
+        with pytest.raises(mm.MotionManifoldError, match=words):
+            run.controller(starts=starts)
+    with pytest.raises(mm.MotionManifoldError, match="default must be"):
+        run.controller(starts=["07_04"], default="stay")
+    with pytest.raises(mm.MotionManifoldError, match="positions needs 2"):
+        run.controller(starts=["07_04", "07_12"], positions=[(0.0, 0.0)])
+    crowd = run.controller(starts=["07_04@0.3", "07_12@0.5"])
+    hi = run.speed_range[1]
+    cases = [
+        (lambda: crowd.set_speed([1.2]), "set_speed: 1 values for 2 characters"),
+        (lambda: crowd.set_speed(-1.0), "not a positive speed"),
+        (lambda: crowd.set_speed(hi + 1), "outside the trials' speeds"),
+        (lambda: crowd.set_speed(1.2, over=-1), "over must be >= 0"),
+        (lambda: crowd.set_target("07_99"), "no trial '07_99'"),
+        (lambda: crowd.set_target([[1.0, 2.0], None]), "needs 3 finite values"),
+        (lambda: crowd.set_target(3), "neither a trial name"),
+        (lambda: crowd.run(-1), "frames must be >= 0"),
+    ]
+    for call, words in cases:
+        with pytest.raises(mm.MotionManifoldError, match=re.escape(words)):
+            call()
+    assert crowd.commands() == ["", ""]
+    # a list whose second value is bad changes no character, and the error is one line
+    for call in (lambda: crowd.set_speed([1.2, hi + 1]), lambda: crowd.set_target(["07_12", "07_99"])):
+        with pytest.raises(mm.MotionManifoldError) as err:
+            call()
+        assert "\n" not in str(err.value)
+        assert crowd.commands() == ["", ""]
+    # wrong types get the same one-line error, not a TypeError or an IndexError
+    frames = frames_of(crowd, 2)
+    for call, words in [
+        (lambda: crowd.run(2.5), "frames must be >= 0"),
+        (lambda: run.controller(starts=[3]), "starts must be strings"),  # type: ignore[list-item]
+        (lambda: run.controller(starts=["07_04"], speed="fast"), "SpeedConfig"),  # type: ignore[arg-type]
+        (lambda: run.to_motion(frames, 1.5), "no character 1.5"),  # type: ignore[arg-type]
+        (lambda: crowd.set_speed(True), "not a positive speed"),
+        (lambda: crowd.set_speed(1.2, over=True), "over must be >= 0"),
+        (lambda: mm.load("x", device="tpu"), "device must be cpu or cuda"),
+    ]:
+        with pytest.raises(mm.MotionManifoldError, match=re.escape(words)):
+            call()
+
+
+def test_numpy_numbers_are_numbers(run: mm.Run) -> None:
+    crowd = run.controller(starts=["07_04@0.3", "07_12@0.5"])
+    crowd.set_speed(np.float32(1.25))
+    assert crowd.commands() == ["speed=1.25", "speed=1.25"]
+    crowd.set_speed(np.array([1.2, 1.3]), over=np.float32(1))
+    assert all(c.endswith(("..1.2", "..1.3")) for c in crowd.commands())
+    crowd.set_target(np.zeros(run.ctx.latent.dim, dtype=int))  # one latent point for all
+    assert crowd.commands() == [",".join(["0"] * run.ctx.latent.dim)] * 2
+
+
+def test_the_readme_example_runs(trained_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    text = (REPO / "README.md").read_text()
+    block = re.search(r"<!-- api-example -->\s*```python\n(.*?)```", text, re.S)
+    assert block is not None, "README: no ```python block after <!-- api-example -->"
+    monkeypatch.chdir(tmp_path)
+    code = block.group(1).replace('"RUN"', repr(str(trained_run)))
+    scope: dict[str, object] = {}
+    exec(compile(code, "README.md", "exec"), scope)
+    assert (tmp_path / "out.bvh").is_file()

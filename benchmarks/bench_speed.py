@@ -3,6 +3,7 @@
     python benchmarks/bench_speed.py RUN [--recipe tracking] [--variant full] [--frames 1500]
         [--commands 0.95 1.0 ...] [--starts 07_04@0.3 07_12@0.3] [--gain 0.8] [--window 1] [--open-loop]
         [--align nearest|phase] [--blend states|projections] [--pull P] [--per-command]
+        [--extrapolate] [--no-baseline]
 
 RUN holds a fitted manifold and a trained DYN. Printed, for the governed blend (and with
 ``--open-loop`` for the blend alone, no feedback on the walked speed):
@@ -35,6 +36,7 @@ from motionmanifold.control.schedule import parse_start
 from motionmanifold.control.speed import SpeedConfig
 from motionmanifold.control.synthesis import SynthesisConfig
 from motionmanifold.dynamics.run import load_trained
+from motionmanifold.evaluation.metrics import mean_jerk
 from motionmanifold.evaluation.speed import (
     HeldSpeed,
     Synthesizer,
@@ -49,12 +51,22 @@ from motionmanifold.evaluation.steering import RealGait
 DEFAULT_COMMANDS = [round(0.95 + 0.05 * k, 2) for k in range(19)]
 
 
-def held_summary(label: str, rows: list[HeldSpeed], real: RealGait, seconds: float) -> list[str]:
+def finite_median(values: list[float]) -> float:
+    """The median of the finite values (a tail without a periodic leg swing has no stride), NaN if none."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if v.size else float("nan")
+
+
+def held_summary(
+    label: str, rows: list[HeldSpeed], real: RealGait, real_jerk: list[float], seconds: float
+) -> list[str]:
     err = np.array([r.error for r in rows])
     settle = np.array([np.inf if r.settling is None else r.settling for r in rows], dtype=np.float64)
     gait_ok = np.array([r.stride_error <= 0.1 and r.cadence_error <= 0.1 for r in rows])
     real_skate = [s.skating for s in real.samples]
     skate = np.array([r.gait.skating for r in rows])
+    jerk = np.array([r.jerk for r in rows])
     frames = sum(1 for _ in rows)
     return [
         f"{label}: {frames} syntheses",
@@ -63,11 +75,12 @@ def held_summary(label: str, rows: list[HeldSpeed], real: RealGait, seconds: flo
         f"  settling to 0.1 m/s: median {np.median(settle):.0f} frames, within 90 frames "
         f"{int(np.sum(settle <= 90))}/{len(err)}, never {int(np.sum(~np.isfinite(settle)))}",
         f"  stride and cadence within 10% of the real relation: {int(gait_ok.sum())}/{len(err)} "
-        f"(stride error median {np.nanmedian([r.stride_error for r in rows]):.1%}, cadence "
-        f"{np.nanmedian([r.cadence_error for r in rows]):.1%}; NaN: no periodic leg swing)",
+        f"(stride error median {finite_median([r.stride_error for r in rows]):.1%}, cadence "
+        f"{finite_median([r.cadence_error for r in rows]):.1%}; NaN: no periodic leg swing)",
         f"  foot skating {skate.mean():.3f} (max {skate.max():.3f}; real trials {min(real_skate):.3f}-"
-        f"{max(real_skate):.3f}); off-manifold frames {sum(r.off_manifold for r in rows)}; all finite "
-        f"{all(r.finite for r in rows)}",
+        f"{max(real_skate):.3f}); jerk {np.nanmean(jerk):.0f} m/s^3 (real "
+        f"{min(real_jerk):.0f}-{max(real_jerk):.0f}); off-manifold frames "
+        f"{sum(r.off_manifold for r in rows)}; all finite {all(r.finite for r in rows)}",
         f"  cost {seconds * 1e3:.3f} ms per frame per character (batched)",
     ]
 
@@ -88,6 +101,7 @@ def main() -> None:
     p.add_argument("--window", type=float, default=SpeedConfig().window, help="governor's window (s)")
     p.add_argument("--per-command", action="store_true", help="print every synthesis")
     p.add_argument("--no-baseline", action="store_true", help="skip the motion-matching rows")
+    p.add_argument("--extrapolate", action="store_true", help="accept commands outside the trials' speeds")
     p.add_argument("--mm-trajectory-weight", type=float, default=MatchingConfig().trajectory_weight)
     args = p.parse_args()
 
@@ -95,12 +109,20 @@ def main() -> None:
     ctx = SynthesisContext.for_trained(trained)
     frames = ctx.latent.frames
     real = RealGait.of(ctx)
+    real_jerk = [mean_jerk(frames.decode_trial(n)) for n in frames.names]
     starts = [parse_start(s) for s in args.starts]
     print(
         f"{args.run}: {args.variant}, {args.recipe} recipe; "
         f"trials {ctx.speeds.low:.2f}-{ctx.speeds.high:.2f} m/s; torch {torch.get_num_threads()} threads"
     )
-    base = SpeedConfig(gain=args.gain, window=args.window, align=args.align, blend=args.blend, pull=args.pull)
+    base = SpeedConfig(
+        gain=args.gain,
+        window=args.window,
+        align=args.align,
+        blend=args.blend,
+        pull=args.pull,
+        extrapolate=args.extrapolate,
+    )
     modes: list[tuple[str, Synthesizer]] = [
         ("governed blend", dyn_synthesizer(ctx, SynthesisConfig(speed=base)))
     ]
@@ -115,7 +137,7 @@ def main() -> None:
         t0 = time.perf_counter()
         rows = held_speeds(frames, real, synth, starts, args.commands, args.frames)
         seconds = (time.perf_counter() - t0) / (args.frames * len(rows))
-        for line in held_summary(label, rows, real, seconds):
+        for line in held_summary(label, rows, real, real_jerk, seconds):
             print(line)
         if args.per_command:
             for r in rows:

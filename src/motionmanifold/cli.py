@@ -429,6 +429,12 @@ def synthesize(
         f"wrote {output}: {r.frames} frames ({r.seconds:.1f} s), forward speed {r.forward_speed:.2f} m/s, "
         f"stride {_fmt(r.stride_length, 2)} m / {_fmt(r.stride_period, 2)} s, "
         f"{r.off_manifold} frames off the manifold, walking for {r.stable_frames} frames"
+        + (
+            f"; commanded {r.commanded_speed:.2f} m/s at the end, "
+            f"walked {r.walked_speed:.2f} m/s over the last 10 s"
+            if math.isfinite(r.commanded_speed)
+            else ""
+        )
     )
 
 

@@ -85,7 +85,9 @@ def test_synthesize_under_a_speed_ramp_records_the_command(trained_run: Path, tm
         "--control", "30:speed=1.2..1.6+60", "-o", str(bvh), "--json", str(js),
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
+    assert re.search(r"commanded 1\.60 m/s at the end, walked \d\.\d\d m/s over the last 10 s", r.stdout)
     record = json.loads(js.read_text())
+    assert record["summary"]["commanded_speed"] == pytest.approx(1.6)
     assert record["control"][29] == "" and set(record["control"][30:]) == {"speed=1.2..1.6"}
     command = record["speed_command"]
     assert command[29] is None and command[30] == pytest.approx(1.2) and command[60] == pytest.approx(1.4)

@@ -14,7 +14,15 @@ from motionmanifold.dynamics.data import FrameTables, history_index
 from motionmanifold.dynamics.latent import LatentSpace, decoder_in
 from motionmanifold.dynamics.network import DYN
 from motionmanifold.dynamics.run import TrainOptions, dynamics_dir, load_trained, train_run
-from motionmanifold.dynamics.tracking import DEFAULT, HOLD, TRANSITION, TrackTable, draw_samples, rollout_loss
+from motionmanifold.dynamics.tracking import (
+    BLEND,
+    DEFAULT,
+    HOLD,
+    TRANSITION,
+    TrackTable,
+    draw_samples,
+    rollout_loss,
+)
 from motionmanifold.dynamics.train import median_pose_step, median_step, train
 from motionmanifold.errors import MotionManifoldError
 from motionmanifold.manifold.io import Manifold, save_manifold
@@ -68,6 +76,59 @@ def test_samples_start_in_the_right_part_and_mix_modes() -> None:
     lo, hi = np.asarray(bounds[:-1])[pv], np.asarray(bounds[1:])[pv]
     assert np.all(v.start.numpy() >= hi - np.round(0.2 * (hi - lo)) - 1)
     assert np.all(v.start.numpy() + 5 < hi)
+
+
+def test_blend_samples_take_hold_samples_and_leave_the_rest_of_the_draw_alone() -> None:
+    bounds = (0, 100, 250, 400, 520)
+    cfg = TrackingConfig(transition_share=0.3, default_share=0.2)
+    blended = replace(cfg, blend_share=0.25)
+    a = draw_samples(bounds, 4000, 5, 10, cfg, torch.Generator().manual_seed(3), 0.2)
+    b = draw_samples(bounds, 4000, 5, 10, blended, torch.Generator().manual_seed(3), 0.2)
+    # the extra draws come after the others: starts, tracks and the other modes are unchanged
+    assert torch.equal(a.start, b.start) and torch.equal(a.track, b.track)
+    mode = b.mode.numpy()
+    assert np.array_equal(mode[mode != BLEND], a.mode.numpy()[mode != BLEND])
+    assert np.all(a.mode.numpy()[mode == BLEND] == HOLD)
+    assert abs(np.mean(mode == BLEND) - 0.25) < 0.03
+    p = b.track.numpy()[mode == BLEND]
+    second = b.second.numpy()[mode == BLEND]
+    assert np.all(np.abs(second - p) == 1) and set(second) == {0, 1, 2, 3}  # a neighbour in speed
+    w = b.weight.numpy()
+    assert np.all((w[mode == BLEND] > 0) & (w[mode == BLEND] < 1)) and np.all(w[mode != BLEND] == 0)
+    assert np.array_equal(a.second.numpy(), a.track.numpy()) and not a.weight.any()
+    with pytest.raises(MotionManifoldError, match="blend shares"):
+        TrackingConfig(transition_share=0.5, default_share=0.3, blend_share=0.3)
+
+
+def test_a_blend_sample_is_trained_toward_the_blend_of_the_two_tracks(latent: LatentSpace) -> None:
+    """Under a blended control the loss is lower for the network that steps to the blend of the
+    two tracks' successors than for one that follows the start trial's track alone."""
+    dec = decoder_in(latent.decoder, "float64")
+    tables = FrameTables.build(latent, CPU)
+    table = TrackTable.build(latent.frames.bounds, SMALL.n_control, CPU, 0.2)
+    g = torch.Generator().manual_seed(4)
+    cfg = replace(QUICK, transition_share=0.0, default_share=0.0, blend_share=1.0)
+    s = draw_samples(latent.frames.bounds, 64, cfg.warmup, SMALL.n_control, cfg, g, 0.2)
+    assert bool((s.mode == BLEND).all())
+    s = replace(s, weight=torch.full_like(s.weight, 0.5))
+
+    class Follower(DYN):
+        blend = False
+
+        def head(self, q: torch.Tensor, keys: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+            one = tables.X[table.align(x, s.track, tables.X) + 1]
+            if not self.blend:
+                return one
+            return torch.lerp(one, tables.X[table.align(x, s.second, tables.X) + 1], 0.5)
+
+    torch.manual_seed(0)
+    alone = Follower(latent.dim, latent.pose_dim, SMALL).eval()
+    both = Follower(latent.dim, latent.pose_dim, SMALL).eval()
+    both.blend = True
+    args = (tables, table, s, cfg, 0.1, median_step(latent), median_pose_step(latent))
+    with torch.no_grad():
+        loss_alone, loss_both = rollout_loss(alone, dec, *args), rollout_loss(both, dec, *args)
+    assert float(loss_both[1]) < 0.5 * float(loss_alone[1])
 
 
 def test_rollout_loss_rewards_following_the_track(latent: LatentSpace) -> None:

@@ -4,7 +4,7 @@ a GIF/MP4 animation and a JSON record of the latent path, its GP variance and th
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +44,10 @@ class SynthesisReport:
     stride_period: float
     off_manifold: int  # frames
     stable_frames: int
+    # under a speed target: the last frame's commanded speed and the speed walked over the last
+    # 10 s (or the whole synthesis if shorter), both m/s; NaN without one
+    commanded_speed: float = float("nan")
+    walked_speed: float = float("nan")
 
 
 def synthesize_run(opts: SynthesizeOptions) -> SynthesisReport:
@@ -75,6 +79,10 @@ def synthesize_run(opts: SynthesizeOptions) -> SynthesisReport:
         off_manifold=int(result.off_manifold[0].sum()),
         stable_frames=int(result.stable_frames[0]),
     )
+    commanded = result.speed_command[0] if result.speed_command is not None else np.full(1, np.nan)
+    if np.isfinite(commanded[-1]):
+        tail = motion.slice(max(0, motion.n_frames - round(10 * motion.fps)), motion.n_frames)
+        report = replace(report, commanded_speed=float(commanded[-1]), walked_speed=tail.mean_forward_speed())
     if opts.json is not None:
         atomic_write_json(opts.json, record(opts, trained.folder, result, motion.root_positions, report))
     return report

@@ -51,16 +51,21 @@ class TrackingConfig:
     pose_step_weight: float = 0.0
     transition_share: float = 0.4  # samples controlled by another trial's track
     default_share: float = 0.3  # samples under default control (own history); the rest hold
+    # beyond the recipe as first built: samples controlled by a blend of p's track and the track of
+    # a trial next to p in speed, with a random weight (what speed control feeds, control/speed.py);
+    # taken from the hold share. 0 draws no extra random numbers (earlier trainings reproduce)
+    blend_share: float = 0.0
     samples_per_epoch: int = 2048
     grad_clip: float = 1.0  # max gradient norm (rollouts through many steps can spike)
 
     def __post_init__(self) -> None:
         if self.warmup < 1 or self.horizon < 1 or self.settle < 0:
             raise MotionManifoldError("tracking: warmup and horizon must be >= 1 and settle >= 0")
-        if not (0.0 <= self.transition_share and 0.0 <= self.default_share) or (
-            self.transition_share + self.default_share > 1.0
-        ):
-            raise MotionManifoldError("tracking: transition and default shares must be >= 0 and sum to <= 1")
+        shares = (self.transition_share, self.default_share, self.blend_share)
+        if min(shares) < 0.0 or sum(shares) > 1.0:
+            raise MotionManifoldError(
+                "tracking: transition, default and blend shares must be >= 0 and sum to <= 1"
+            )
         if self.step_weight < 0 or self.pose_step_weight < 0:
             raise MotionManifoldError("tracking: step weights must be >= 0")
         if self.samples_per_epoch < 1 or self.grad_clip <= 0:

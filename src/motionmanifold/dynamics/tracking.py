@@ -24,6 +24,10 @@ control barely steers). This recipe changes what DYN is trained to do, not the n
   the character's own n latest states (default control), whose target is the track of its start
   trial p ("keep walking like this"). Drift off a cycle can only be corrected by reading the
   control, which is what the paper's teacher forcing never asked for.
+- **Blends** (``blend_share``, off by default). Speed control feeds a blend of two trials' windows
+  (control/speed.py), which the recipe otherwise never shows the network. A blend sample is
+  controlled by p's track mixed with the track of a trial next to p in speed, at a random weight,
+  in Theta's embedding, and its target is the same mix of the two tracks' successors.
 - **Settling.** A pseudo-transition has no ground truth for the transition itself: the position
   terms ramp in linearly over ``settle`` frames after the switch, while the step term holds from
   the first frame (so the character takes q's pace at once and cannot jump onto q's cycle).
@@ -43,7 +47,7 @@ from .latent import PoseDecoder
 from .network import DYN
 
 # control modes of a rollout sample
-HOLD, TRANSITION, DEFAULT = 0, 1, 2
+HOLD, TRANSITION, DEFAULT, BLEND = 0, 1, 2, 3
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,11 +92,14 @@ class TrackTable:
 @dataclass(frozen=True, eq=False)
 class Samples:
     """A batch of rollout samples: start rows (B,) (the first warm-up input), the trial whose track
-    controls each (B,), and the control mode (B,)."""
+    controls each (B,), and the control mode (B,); a blended sample's second trial (B,) and its
+    weight (B,) (the track itself and 0 for the others)."""
 
     start: torch.Tensor
     track: torch.Tensor
     mode: torch.Tensor
+    second: torch.Tensor
+    weight: torch.Tensor
 
 
 def draw_samples(
@@ -107,7 +114,8 @@ def draw_samples(
 ) -> Samples:
     """``count`` samples: a start trial p uniformly, a start row in its training part (or, with
     ``held_out``, its held-out last part) leaving room for the warm-up, and a mode. A transition's
-    track is another trial, uniformly; hold and default follow p's track."""
+    track is another trial, uniformly; hold and default follow p's track; a blend (``blend_share``)
+    mixes p's track with a neighbour's in speed."""
     K = len(bounds) - 1
     p = torch.randint(K, (count,), generator=generator)
     lo = torch.as_tensor(bounds[:-1])[p]
@@ -123,7 +131,21 @@ def draw_samples(
     mode[r < cfg.transition_share] = TRANSITION
     other = (p + 1 + torch.randint(K - 1, (count,), generator=generator)) % K if K > 1 else p
     track = torch.where(mode == TRANSITION, other, p)
-    return Samples(start, track, mode)
+    second, weight = track.clone(), torch.zeros(count)
+    hold_share = 1.0 - cfg.transition_share - cfg.default_share
+    if cfg.blend_share > 0 and K > 1 and hold_share > 0:
+        # a share of the hold samples: p's track blended with a neighbour's in speed order (the
+        # trials are in speed order), at a weight drawn uniformly
+        b = torch.rand(count, generator=generator)
+        blend = (mode == HOLD) & (b < cfg.blend_share / hold_share)
+        side = torch.randint(2, (count,), generator=generator) * 2 - 1
+        near = p + side
+        near = torch.where((near < 0) | (near >= K), p - side, near)
+        w = torch.rand(count, generator=generator)
+        mode = torch.where(blend, torch.full_like(mode, BLEND), mode)
+        second = torch.where(blend, near, second)
+        weight = torch.where(blend, w, weight)
+    return Samples(start, track, mode, second, weight)
 
 
 def rollout_loss(
@@ -144,6 +166,8 @@ def rollout_loss(
     dev = tables.X.device
     X, Y = tables.X, tables.Y
     start, track, mode = samples.start.to(dev), samples.track.to(dev), samples.mode.to(dev)
+    blend_idx = torch.nonzero(mode == BLEND).squeeze(1)
+    second, weight = samples.second.to(dev)[blend_idx], samples.weight.to(dev, X.dtype)[blend_idx]
     B = start.shape[0]
     s2 = step_scale**2
     # Theta of every training frame once per batch: the track windows index it (Psi runs on the
@@ -174,10 +198,27 @@ def rollout_loss(
             e_c = e_rows[table.history[rows]]
             if len(own_idx):  # default control: the character's own latest states
                 e_c = e_c.index_copy(0, own_idx, hist_e[own_idx])
-            keys = model.control_keys(e_c)
             target_x, target_y, prev = X[rows + 1], Y[rows + 1], X[rows]
+            if len(blend_idx):
+                # the blend of the two windows, in Theta's embedding (Psi's input projection is
+                # affine in it, so this is speed control's "projections" blend), and of their
+                # successors as the target
+                rows2 = table.align(x[blend_idx], second, X)
+                wb = weight[:, None]
+                e_c = e_c.index_copy(
+                    0, blend_idx, torch.lerp(e_c[blend_idx], e_rows[table.history[rows2]], wb[..., None])
+                )
+                target_x = target_x.index_copy(
+                    0, blend_idx, torch.lerp(target_x[blend_idx], X[rows2 + 1], wb)
+                )
+                target_y = target_y.index_copy(
+                    0, blend_idx, torch.lerp(target_y[blend_idx], Y[rows2 + 1], wb.to(Y.dtype))
+                )
+                prev = prev.index_copy(0, blend_idx, torch.lerp(prev[blend_idx], X[rows2], wb))
+            keys = model.control_keys(e_c)
             ramp = min(1.0, (i - cfg.warmup + 1) / max(cfg.settle, 1))
-            w_pos = torch.where(mode == TRANSITION, torch.full((B,), ramp, device=dev), 1.0)
+            moving = (mode == TRANSITION) | (mode == BLEND)  # the position terms ramp in after a switch
+            w_pos = torch.where(moving, torch.full((B,), ramp, device=dev), 1.0)
         if h is None:
             h = model.initial_state(keys)
         q, h = model.phi(e_x.unsqueeze(1), h)

@@ -172,10 +172,10 @@ def write_report(
             "speed-stride and speed-cadence lines at the command. Ramps 1.0 -> 1.8 -> 1.0 m/s over 4 s: "
             "RMS of the centred 1-s speed against the command 0.5 s earlier (the worse ramp). "
             "Aims: all within 0.05 m/s, settled within 90 frames, RMS <= 0.1 m/s, gait within 10%, "
-            "skating no worse than the real trials' (above). The motion-matching row is the baseline "
-            "a game developer would use (control/matching.py: nearest-frame search over pose and "
-            "future-trajectory features of the same training frames, inertialized jumps), under the "
-            "same commands and measures.",
+            "skating and jerk no worse than the real trials' (Motion quality, above). The "
+            "motion-matching row is the baseline a game developer would use (control/matching.py: "
+            "nearest-frame search over pose and future-trajectory features of the same training "
+            "frames, inertialized jumps), under the same commands and measures.",
             "",
         ]
         rows = []
@@ -192,6 +192,7 @@ def write_report(
                     _f(c.median_settling, 0),
                     f"{c.gait_within_10:.0%}",
                     _f(c.skating),
+                    _f(c.jerk, 1),
                     _f(c.ramp_rms),
                     f"{c.off_manifold}",
                 ]
@@ -207,6 +208,7 @@ def write_report(
                 "median settling (frames)",
                 "gait within 10%",
                 "foot skating",
+                "jerk (m/s^3)",
                 "ramp RMS (m/s)",
                 "frames off manifold",
             ],

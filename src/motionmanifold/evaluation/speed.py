@@ -29,6 +29,7 @@ from ..errors import MotionManifoldError
 from ..features.frames import PoseFrames
 from ..mocap.kinematics import windowed_speed
 from ..mocap.motion import Motion
+from .metrics import mean_jerk
 from .steering import GaitSample, RealGait, window_speed
 
 Array = NDArray[np.float64]
@@ -63,6 +64,7 @@ class HeldSpeed:
     cadence_error: float
     off_manifold: int  # frames
     finite: bool
+    jerk: float = float("nan")  # mean |d^3 p / dt^3| of the joints over the tail (m/s^3)
 
     @property
     def error(self) -> float:
@@ -133,7 +135,8 @@ def held_speeds(
     for b, (s, c) in enumerate(pairs):
         motion = frames.decode(played.poses[b])
         speed = window_speed(motion, round(fps))
-        gait = GaitSample.of(motion.slice(motion.n_frames - tail, motion.n_frames))
+        tail_motion = motion.slice(motion.n_frames - tail, motion.n_frames)
+        gait = GaitSample.of(tail_motion)
         stride, cadence = real.relation.expected(c)
         out.append(
             HeldSpeed(
@@ -146,6 +149,7 @@ def held_speeds(
                 cadence_error=abs(gait.cadence - cadence) / cadence,
                 off_manifold=int(played.off_manifold[b]),
                 finite=bool(np.isfinite(played.poses[b]).all()),
+                jerk=mean_jerk(tail_motion),
             )
         )
     return out
@@ -233,6 +237,7 @@ class SpeedSummary:
     median_settling: float  # frames (inf: most never settle)
     gait_within_10: float  # share with stride and cadence within 10% of the real relation
     skating: float  # mean foot skating of the tails
+    jerk: float  # mean joint jerk of the tails (m/s^3)
     off_manifold: int  # frames, all syntheses
     ramp_rms: float  # m/s, the worst of the ramps
 
@@ -272,6 +277,7 @@ def speed_experiment(
         median_settling=float(np.median(settle)),
         gait_within_10=float(np.mean([h.stride_error <= 0.1 and h.cadence_error <= 0.1 for h in held])),
         skating=float(np.mean([h.gait.skating for h in held])),
+        jerk=float(np.mean([h.jerk for h in held])),
         off_manifold=int(sum(h.off_manifold for h in held)),
         ramp_rms=float(max(rms)),
     )

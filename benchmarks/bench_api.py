@@ -19,6 +19,7 @@ import torch
 
 import motionmanifold as mm
 from motionmanifold.control.driver import Driver, SpeedCommand
+from motionmanifold.control.schedule import parse_start
 from motionmanifold.control.speed import SpeedTarget
 
 
@@ -46,7 +47,7 @@ def main() -> None:
         starts = [f"{run.trials[b % len(run.trials)]}@0.3" for b in range(B)]
         for mode in ("default", "speed"):
             crowd = run.controller(starts=starts)
-            history = torch.stack([ctx.history(s) for s in (mm.api.parse_start(s) for s in starts)])
+            history = torch.stack([ctx.history(s) for s in (parse_start(s) for s in starts)])
             driver = Driver(ctx, history)
             if mode == "speed":
                 crowd.set_speed(speed)

@@ -187,8 +187,6 @@ class Crowd:
         positions: Sequence[Sequence[float]] | None = None,
         headings: Sequence[float] | None = None,
     ) -> None:
-        if default not in ("own", "hold"):
-            raise MotionManifoldError(f"controller: default must be 'own' or 'hold', got {default!r}")
         ctx = run.ctx
         for s in starts:
             if s.trial is not None and s.trial not in run.trials:
@@ -200,18 +198,17 @@ class Crowd:
                     f"controller: a latent start needs {ctx.latent.dim} values, got {len(s.point)}"
                 )
         self._run = run
-        self.default = default
         history = torch.stack([ctx.history(s) for s in starts])
-        self.driver = Driver(ctx, history, speed=speed, precision=precision, compile=compile)
+        self.driver = Driver(
+            ctx,
+            history,
+            speed=speed,
+            precision=precision,
+            compile=compile,
+            default=default,
+            start_tracks=[None if s.trial is None else ctx.track_index(s.trial) for s in starts],
+        )
         B = self.driver.batch
-        # under "hold" the start trial is what a character keeps until commanded otherwise
-        self._held: list[Command] = [
-            TrackCommand(ctx.track_index(s.trial), f"hold {s.trial}") if s.trial is not None else None
-            for s in starts
-        ]
-        if default == "hold":
-            for b, cmd in enumerate(self._held):
-                self.driver.command(b, cmd)
         self._fps = run.fps
         self._xz = np.zeros((B, 2)) if positions is None else _placement(positions, B, 2, "positions")
         self._heading = np.zeros(B) if headings is None else _placement(headings, B, 1, "headings")[:, 0]
@@ -287,26 +284,16 @@ class Crowd:
     def _apply(self, commands: list[Command]) -> None:
         """Every character's command at once, after all were checked (nothing half-applied)."""
         for b, cmd in enumerate(commands):
-            self._command(b, cmd)
+            self.driver.command(b, cmd)
 
     def release(self) -> None:
         """Every character back to default control."""
         for b in range(self.batch):
-            self._command(b, None)
+            self.driver.command(b, None)
 
     def commands(self) -> list[str]:
         """What each character follows now ("" for default control)."""
-        return ["" if c is None else c.label for c in self.driver.commands]
-
-    def _command(self, b: int, cmd: Command) -> None:
-        if cmd is None and self.default == "hold":
-            cmd = self._held[b]
-        elif isinstance(cmd, TrackCommand):
-            self._held[b] = TrackCommand(cmd.track, f"hold {self._run.ctx.track_names[cmd.track]}")
-        elif isinstance(cmd, SpeedCommand):
-            end = SpeedTarget.hold(cmd.target.end)
-            self._held[b] = SpeedCommand(end, f"hold {end.spec}")
-        self.driver.command(b, cmd)
+        return [self.driver.label(b) for b in range(self.batch)]
 
     def step(self) -> Frame:
         """One frame (1 / fps s) for every character."""

@@ -9,7 +9,9 @@ states of the :class:`Controller`'s next step.
 - A speed (:mod:`.speed`) blends the windows of the two training trials that bracket the
   governor's blend speed, each aligned to its row nearest the character's state (the tracking
   recipe's rule, under either recipe).
-- None is default control, the character's own n latest states (Algorithm 1 line 4).
+- None is default control, the character's own n latest states (Algorithm 1 line 4); with
+  ``default="hold"`` it is instead the last trial followed (at first the start trial) or the last
+  speed commanded, held: a point command leaves what is held as it was.
 
 :func:`.synthesis.synthesize` drives it from a schedule; the public API (``motionmanifold.api``)
 drives it one command at a time.
@@ -64,10 +66,16 @@ class Driver:
         speed: SpeedConfig | None = None,
         precision: str = "float64",
         compile: bool = False,
+        default: str = "own",
+        start_tracks: Sequence[int | None] | None = None,
     ) -> None:
-        """``history`` (B, n, d): each character's n latest latent states."""
+        """``history`` (B, n, d): each character's n latest latent states. ``default``: what None
+        means, "own" or "hold" (see the module); ``start_tracks`` (B,): the track each character
+        starts in (None for a latent-point start), what "hold" holds before any command."""
         if not 0.0 <= track_gain <= 1.0:
             raise MotionManifoldError(f"track gain must be in [0, 1], got {track_gain}")
+        if default not in ("own", "hold"):
+            raise MotionManifoldError(f"default must be 'own' or 'hold', got {default!r}")
         self.ctx = ctx
         self.controller = Controller(ctx.model, ctx.latent.decoder, history, reset_every, precision, compile)
         B = self.controller.batch
@@ -84,6 +92,14 @@ class Driver:
         self.walked = WalkedSpeed(B, max(1, round(self.speed.window * ctx.latent.frames.fps)))
         # the governor's blend speed at the last step (NaN for characters not under a speed command)
         self.blend_speed = np.full(B, np.nan)
+        self.default = default
+        self._held: list[Command] = [None] * B  # what None stands for under "hold"
+        for b, t in enumerate(start_tracks or ()):
+            if t is not None:
+                self._held[b] = self._hold_of(TrackCommand(t, ""))
+        if default == "hold":
+            for b in range(B):
+                self.command(b, None)
         self._observe(self.controller.pose)
 
     @property
@@ -109,16 +125,15 @@ class Driver:
 
     def commanded_speeds(self) -> Array:
         """(B,) every character's commanded speed now, NaN where it is not under a speed command."""
-        out = np.full(self.batch, np.nan)
-        for b, cmd in enumerate(self.commands):
-            if isinstance(cmd, SpeedCommand):
-                out[b] = cmd.target.at(int(self._since[b]))
-        return out
+        return np.asarray([self.commanded_speed(b) for b in range(self.batch)], dtype=np.float64)
 
     def command(self, b: int, cmd: Command) -> None:
-        """Character b's command from the next step on (an equal command continues the current one)."""
+        """Character b's command from the next step on (an equal command continues the current
+        one); None is default control, which under "hold" is what is held."""
         if not 0 <= b < self.batch:
             raise MotionManifoldError(f"no character {b} (the batch has {self.batch})")
+        if cmd is None and self.default == "hold":
+            cmd = self._held[b]
         old = self.commands[b]
         # an equal command continues the current one, but a ramp given again starts again
         if cmd == old and not (isinstance(cmd, SpeedCommand) and cmd.target.ramp):
@@ -134,9 +149,23 @@ class Driver:
                 self.ctx.speeds.check(v, cmd.label, self.speed.extrapolate)
             if not isinstance(old, SpeedCommand):
                 self.governor.reset(np.asarray([b]))
+        if isinstance(cmd, TrackCommand | SpeedCommand):
+            self._held[b] = self._hold_of(cmd)
         self.commands[b] = cmd
         self._since[b] = 0
         self._points.pop(b, None)
+
+    def _hold_of(self, cmd: TrackCommand | SpeedCommand) -> Command:
+        """What "hold" keeps after ``cmd``: its track, or its (final) speed."""
+        if isinstance(cmd, TrackCommand):
+            return TrackCommand(cmd.track, f"hold {self.ctx.track_names[cmd.track]}")
+        end = SpeedTarget.hold(cmd.target.end)
+        return SpeedCommand(end, f"hold {end.spec}")
+
+    def label(self, b: int) -> str:
+        """What character b follows now ("" for default control)."""
+        cmd = self.commands[b]
+        return "" if cmd is None else cmd.label
 
     def step(self) -> Frame:
         ctx, n, B = self.ctx, self.ctx.n, self.batch
@@ -163,18 +192,21 @@ class Driver:
             for b in on_point:
                 pk = self._point_context(b)
                 states[b], projected[b] = pk.states, pk.projected
+            speed_pull = bool(on_speed) and self.speed.pull > 0
+            track_pull = bool(on_track) and self.track_gain > 0
             gains = np.zeros(B)
-            goals = torch.zeros_like(x)
+            goals = torch.zeros_like(x) if speed_pull or track_pull else x
             if on_speed:
                 c = np.asarray(on_speed, dtype=np.int64)
                 sc, next_states = self._speed_states(x, c)
                 states[c], projected[c] = sc.states, sc.projected
-                gains[c], goals[c] = self.speed.pull, next_states
+                if speed_pull:
+                    gains[c], goals[c] = self.speed.pull, next_states
             target = ControlContext(states, projected)
-            if on_track and self.track_gain > 0:
+            if track_pull:
                 gains[on_track] = self.track_gain
                 goals[on_track] = self._track_goals(track)[on_track]
-            if gains.any():
+            if speed_pull or track_pull:
                 pull = (goals, torch.as_tensor(gains, device=ctx.device))
             if len(on_track) + len(on_point) + len(on_speed) < B:
                 on = np.zeros(B, dtype=bool)

@@ -33,7 +33,7 @@ from ..mocap.motion import Motion
 from .context import SynthesisContext
 from .driver import Command, Driver, PointCommand, SpeedCommand, TrackCommand
 from .schedule import ControlSegment, Start, check_request
-from .speed import SpeedConfig, SpeedTarget
+from .speed import SpeedConfig
 
 Array = NDArray[np.float64]
 
@@ -109,21 +109,23 @@ def synthesize(
         config.reset_every,
         config.track_gain,
         config.speed,
+        default=config.default,
+        start_tracks=[None if s.trial is None else ctx.track_index(s.trial) for s in starts],
     )
     # the frames at which each character's command changes, and to what
     changes: dict[int, dict[int, Command]] = {}
     for b, plan in enumerate(plans):
-        for k, cmd in _timeline(ctx, starts[b], plan, T, config.default == "hold"):
+        for k, cmd in _timeline(ctx, plan, T):
             changes.setdefault(k, {})[b] = cmd
     latents = [driver.controller.x.clone()]
     poses = [driver.controller.pose.clone()]
     control = np.full((B, T), "", dtype=object)
-    labels = np.full(B, "", dtype=object)
+    labels = np.array([driver.label(b) for b in range(B)], dtype=object)
     commanded = np.full((B, T), np.nan)
     for k in range(1, T):
         for b, cmd in changes.get(k, {}).items():
             driver.command(b, cmd)
-            labels[b] = "" if cmd is None else cmd.label
+            labels[b] = driver.label(b)
         control[:, k] = labels
         commanded[:, k] = driver.commanded_speeds()
         frame = driver.step()
@@ -151,29 +153,19 @@ def segment_command(ctx: SynthesisContext, seg: ControlSegment) -> Command:
 
 
 def _timeline(
-    ctx: SynthesisContext, start: Start, plan: Sequence[ControlSegment], frames: int, hold: bool
+    ctx: SynthesisContext, plan: Sequence[ControlSegment], frames: int
 ) -> list[tuple[int, Command]]:
-    """(frame, command from that frame on) of one character's resolved plan. Under ``hold``, the
-    frames outside every segment follow the last trial target (or the start trial), or hold the
-    last speed target's final speed; a point target leaves what is held as it was."""
-    held: Command = None
-    if start.trial is not None:
-        held = TrackCommand(ctx.track_index(start.trial), f"hold {start.trial}")
+    """(frame, command from that frame on) of one character's resolved plan; None (default control,
+    which the driver resolves under "hold") on the frames outside every segment."""
     out: list[tuple[int, Command]] = []
     free = 1  # the first frame after the last segment (frame 0 is the start state)
     for seg in plan:
         if free < seg.start:
-            out.append((free, held if hold else None))
+            out.append((free, None))
         out.append((seg.start, segment_command(ctx, seg)))
-        if seg.trial is not None:
-            held = TrackCommand(ctx.track_index(seg.trial), f"hold {seg.trial}")
-        elif seg.speed is not None:
-            held = SpeedCommand(
-                SpeedTarget.hold(seg.speed.end), f"hold {SpeedTarget.hold(seg.speed.end).spec}"
-            )
         free = seg.stop
     if free < frames:
-        out.append((free, held if hold else None))
+        out.append((free, None))
     return out
 
 

@@ -240,6 +240,9 @@ def reproduce(
     manifold = load_manifold(out / MANIFOLD_FILE, device=opts.device)
     frames = manifold.frames
     labeller = TrialLabeller(frames.Y, frames.bounds, opts.device)
+    # the speed-control measures' reference and range, the same for every controller
+    real = RealGait.of_frames(frames)
+    speeds = (min(frames.speeds), max(frames.speeds))
     results: list[VariantResult] = []
     for r, v in runs:
         t0 = time.perf_counter()
@@ -253,30 +256,18 @@ def reproduce(
             t0 = time.perf_counter()
             say(f"speed control ({r})")
             synth = dyn_synthesizer(ctx, SynthesisConfig())
-            summary = speed_experiment(
-                frames, RealGait.of(ctx), synth, (ctx.speeds.low, ctx.speeds.high), prof.speed
-            )
-            result = replace(result, speed_control=summary)
+            result = replace(result, speed_control=speed_experiment(frames, real, synth, speeds, prof.speed))
             timings[f"speed control ({r})"] = time.perf_counter() - t0
-        results.append(result)
-        if v == "full":
             t0 = time.perf_counter()
             say(f"figures 3 and 5 ({r})")
             make_figures(ctx, out / figures_dir(r), prof.figures)
             timings[f"figures 3 and 5 ({r})"] = time.perf_counter() - t0
+        results.append(result)
     # the baseline a game developer would use, under the same speed commands and measures
     t0 = time.perf_counter()
     say("speed control (motion matching)")
-    speeds = (min(frames.speeds), max(frames.speeds))
-    baselines = {
-        "motion matching (baseline)": speed_experiment(
-            frames,
-            RealGait.of_frames(frames),
-            matching_synthesizer(frames, MatchingConfig()),
-            speeds,
-            prof.speed,
-        )
-    }
+    matching = matching_synthesizer(frames, MatchingConfig())
+    baselines = {"motion matching (baseline)": speed_experiment(frames, real, matching, speeds, prof.speed)}
     timings["speed control (motion matching)"] = time.perf_counter() - t0
     say("write the report")
     reference = _reference(frames)

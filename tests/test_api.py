@@ -223,3 +223,112 @@ def test_the_readme_example_runs(trained_run: Path, tmp_path: Path, monkeypatch:
     scope: dict[str, object] = {}
     exec(compile(code, "README.md", "exec"), scope)
     assert (tmp_path / "out.bvh").is_file()
+
+
+def test_characters_split_off_and_joined_again_walk_as_if_never_apart(run: mm.Run) -> None:
+    """A character taken out of the batch, stepped on its own and joined back, and characters
+    added between steps, make the frames they make in a batch that never changed."""
+    lo, hi = run.speed_range
+    starts = ["07_04@0.3", "07_12@0.5", "07_04@0.8"]
+    ref = run.controller(starts=starts)
+    ref.set_speed([lo + 0.2, None, hi - 0.2])
+    ref.set_target([None, "07_04", None])
+    crowd = run.controller(starts=starts)
+    crowd.set_speed([lo + 0.2, None, hi - 0.2])
+    crowd.set_target([None, "07_04", None])
+    want = ref.run(40)
+    got = crowd.run(10)
+    alone = crowd.split([0])  # character 0 steps apart for 12 frames, the other two for 12
+    assert (alone.batch, crowd.batch) == (1, 2)
+    mine = [alone.step() for _ in range(12)]
+    theirs = crowd.run(12)
+    crowd.join(alone)  # now 1, 2, 0
+    after = crowd.run(18)
+    order = [1, 2, 0]
+    for k in range(40):
+        if k < 10:
+            frame, rows = got[k], [0, 1, 2]
+        elif k < 22:
+            frame, rows = None, []
+        else:
+            frame, rows = after[k - 22], order
+        if frame is not None:
+            for i, b in enumerate(rows):
+                np.testing.assert_allclose(frame.joints[i], want[k].joints[b], atol=1e-4)
+                np.testing.assert_allclose(frame.speed[i], want[k].speed[b], atol=1e-5)
+        else:
+            np.testing.assert_allclose(mine[k - 10].joints[0], want[k].joints[0], atol=1e-4)
+            np.testing.assert_allclose(theirs[k - 10].joints, want[k].joints[1:], atol=1e-4)
+    labels = ref.commands()
+    assert crowd.commands() == [labels[1], labels[2], labels[0]]
+
+
+def test_added_characters_start_as_a_new_crowd_would_and_removed_ones_leave(run: mm.Run) -> None:
+    crowd = run.controller(starts=["07_04@0.3"])
+    crowd.run(15)
+    fresh = run.controller(starts=["07_12@0.5"], positions=[[2.0, 0.0]])
+    assert crowd.add(["07_12@0.5"], positions=[[2.0, 0.0]]) == [1]
+    np.testing.assert_allclose(crowd.frame.root[1], fresh.frame.root[0])
+    a, b = crowd.run(20), fresh.run(20)
+    for fa, fb in zip(a, b, strict=True):
+        np.testing.assert_allclose(fa.joints[1], fb.joints[0], atol=1e-4)
+    crowd.remove(0)
+    assert crowd.batch == 1
+    np.testing.assert_allclose(crowd.step().joints[0], fresh.step().joints[0], atol=1e-4)
+    crowd.remove([0])
+    with pytest.raises(mm.MotionManifoldError, match="no characters"):
+        crowd.step()
+    crowd.add(["07_04"])
+    assert crowd.step().batch == 1
+    with pytest.raises(mm.MotionManifoldError, match="distinct characters"):
+        crowd.split([0, 0])
+    with pytest.raises(mm.MotionManifoldError, match="distinct characters"):
+        crowd.remove(3)
+    with pytest.raises(mm.MotionManifoldError, match="different default"):
+        crowd.join(run.controller(starts=["07_04"], default="hold"))
+
+
+def test_the_variance_is_the_decoders_and_lower_on_the_data(run: mm.Run) -> None:
+    crowd = run.controller(starts=["07_04@0.3", "07_12"])
+    v = crowd.step().variance
+    assert v.shape == (2,) and np.all(v >= 0) and np.all(v <= run.prior_variance)
+    far = run.controller(starts=[",".join(["50"] * run.ctx.latent.dim)]).frame.variance
+    assert v[0] < 0.5 * run.prior_variance and far[0] == pytest.approx(run.prior_variance, rel=1e-6)
+    assert list(run.trial_speeds) == list(run.trials)
+
+
+def test_a_recording_keeps_what_was_stepped_and_bounds_it(run: mm.Run, tmp_path: Path) -> None:
+    crowd = run.controller(starts=["07_04@0.3", "07_12@0.5"], positions=[[0.0, 0.0], [1.0, 2.0]])
+    frames = frames_of(crowd, 300)
+    full, last = mm.Recording(run), mm.Recording(run, limit=100)
+    for f in frames:
+        full.add(f, 1)
+        last.add(f, 1)
+    assert (len(full), len(last)) == (301, 100)
+    want = run.to_motion(frames, 1)
+    np.testing.assert_allclose(full.to_motion().joint_positions(), want.joint_positions(), atol=1e-4)
+    tail = run.to_motion(frames[-100:], 1)
+    np.testing.assert_allclose(last.to_motion().joint_positions(), tail.joint_positions(), atol=1e-4)
+    path = last.write_bvh(tmp_path / "tail.bvh")
+    assert read_bvh(path).n_frames == 100
+    with pytest.raises(mm.MotionManifoldError, match="nothing recorded"):
+        mm.Recording(run).to_motion()
+    with pytest.raises(mm.MotionManifoldError, match="limit"):
+        mm.Recording(run, limit=0)
+
+
+def test_commands_for_some_characters_leave_the_others_alone(run: mm.Run) -> None:
+    lo, hi = run.speed_range
+    crowd = run.controller(starts=["07_04", "07_12", "07_04"])
+    crowd.set_target("07_12", characters=[0, 2])
+    crowd.set_speed(lo + 0.1, characters=1)
+    labels = crowd.commands()
+    assert labels[0] == labels[2] == "07_12" and labels[1].startswith("speed")
+    crowd.set_speed([lo + 0.2, hi - 0.1], characters=[2, 0])
+    assert crowd.commands()[1] == labels[1]
+    f = crowd.step()
+    np.testing.assert_allclose(f.commanded, [hi - 0.1, lo + 0.1, lo + 0.2])
+    with pytest.raises(mm.MotionManifoldError, match="2 values for 1 characters"):
+        crowd.set_speed([1.0, 1.1], characters=[0])
+    with pytest.raises(mm.MotionManifoldError, match="distinct characters"):
+        crowd.set_target("07_04", characters=5)

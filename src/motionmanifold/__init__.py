@@ -26,7 +26,7 @@ def __getattr__(name: str) -> object:
         from .errors import MotionManifoldError
 
         return MotionManifoldError
-    if name in ("Crowd", "Frame", "Run", "load"):
+    if name in ("Crowd", "Frame", "Recording", "Run", "SpeedConfig", "load"):
         from . import api
 
         return getattr(api, name)

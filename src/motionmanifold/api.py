@@ -14,6 +14,7 @@ imports the other and no package imports this module.
 
 from __future__ import annotations
 
+import copy
 import math
 import numbers
 from collections.abc import Sequence
@@ -37,6 +38,8 @@ from .mocap.kinematics import forward_kinematics
 from .mocap.motion import Motion
 from .mocap.skeleton import Skeleton
 
+__all__ = ["Crowd", "Frame", "MotionManifoldError", "Recording", "Run", "SpeedConfig", "load"]
+
 Array = NDArray[np.float64]
 Target = str | Sequence[float] | None  # a trial name, a latent point, or None (default control)
 ROOT_SCALARS = len(ROOT_COLUMNS)  # the first feature columns: height, forward, lateral, yaw rate
@@ -55,15 +58,23 @@ def load(run: str | Path, recipe: str = "tracking", variant: str = "full", devic
 class Frame:
     """One step of B characters. ``root`` (B, 3) world root positions (m, y up), ``heading`` (B,)
     yaw (rad), ``speed`` (B,) each character's forward speed over the last second (m/s; the
-    governor's window, SpeedConfig.window);
-    ``latent`` (B, d) and ``pose`` (B, D, standardized features) as float64 arrays and ``joints``
-    (B, J, 3) world joint positions (m, forward kinematics), each made on first access (a game
-    loop that reads only the root pays for nothing else)."""
+    governor's window, SpeedConfig.window), ``commanded`` (B,) its commanded speed at this frame
+    (m/s; NaN where it is not under a speed command);
+    ``latent`` (B, d) and ``pose`` (B, D, standardized features) as float64 arrays, ``joints``
+    (B, J, 3) world joint positions (m, forward kinematics) and ``variance`` (B,), each made on
+    first access (a game loop that reads only the root pays for nothing else)."""
 
     def __init__(
-        self, root: Array, heading: Array, speed: Array, latent: torch.Tensor, pose: torch.Tensor, run: Run
+        self,
+        root: Array,
+        heading: Array,
+        speed: Array,
+        commanded: Array,
+        latent: torch.Tensor,
+        pose: torch.Tensor,
+        run: Run,
     ) -> None:
-        self.root, self.heading, self.speed = root, heading, speed
+        self.root, self.heading, self.speed, self.commanded = root, heading, speed, commanded
         self._latent, self._pose, self._run = latent, pose, run
 
     @cached_property
@@ -73,6 +84,28 @@ class Frame:
     @cached_property
     def pose(self) -> Array:
         return _numpy(self._pose)
+
+    @cached_property
+    def variance(self) -> Array:
+        """(B,) the GP's predictive variance at each latent state (eq. 4): the controller's
+        confidence, low where the state lies near the training poses (see :attr:`Run.prior_variance`)."""
+        with torch.inference_mode():
+            x = self._latent.to(torch.float64)
+            return _numpy(self._run.ctx.latent.decoder.decode_variance(x))
+
+    def take(self, index: Sequence[int]) -> Frame:
+        """These characters' part of the frame."""
+        i = list(index)
+        t = torch.as_tensor(i, dtype=torch.long, device=self._latent.device)
+        return Frame(
+            self.root[i],
+            self.heading[i],
+            self.speed[i],
+            self.commanded[i],
+            self._latent[t],
+            self._pose[t],
+            self._run,
+        )
 
     @cached_property
     def joints(self) -> Array:
@@ -107,6 +140,16 @@ class Run:
     @property
     def fps(self) -> float:
         return float(self.frames.fps)
+
+    @property
+    def trial_speeds(self) -> dict[str, float]:
+        """Each training trial's speed (m/s, its mean forward root velocity), slowest first."""
+        return {name: float(v) for name, v in zip(self.trials, self.frames.speeds, strict=True)}
+
+    @property
+    def prior_variance(self) -> float:
+        """The GP variance far from the data (the most a :attr:`Frame.variance` can be)."""
+        return self.ctx.prior_variance
 
     @property
     def skeleton(self) -> Skeleton:
@@ -163,11 +206,7 @@ class Run:
 
     def write_bvh(self, path: str | Path, frames: Sequence[Frame], character: int = 0) -> Path:
         """One character's frames as a BVH file (atomically written) on the source skeleton."""
-        out = Path(path)
-        if not out.parent.is_dir():
-            raise MotionManifoldError(f"{out}: folder {out.parent} does not exist")
-        if out.suffix.lower() != ".bvh":
-            raise MotionManifoldError(f"{out}: name a .bvh file")
+        out = _bvh_path(path)
         write_bvh(self.to_motion(frames, character, out.stem), out)
         return out
 
@@ -198,6 +237,7 @@ class Crowd:
                     f"controller: a latent start needs {ctx.latent.dim} values, got {len(s.point)}"
                 )
         self._run = run
+        self._options = (default, speed, precision, compile)  # what add() starts characters with
         history = torch.stack([ctx.history(s) for s in starts])
         self.driver = Driver(
             ctx,
@@ -220,29 +260,37 @@ class Crowd:
     def batch(self) -> int:
         return self.driver.batch
 
-    def _values(self, values: object, what: str, points: bool = False) -> list[object]:
-        """One value per character: a list of B, or one value (with ``points``, a list of numbers
-        is one latent point) for all."""
-        B = self.batch
+    def _values(
+        self, values: object, what: str, characters: int | Sequence[int] | None, points: bool = False
+    ) -> dict[int, object]:
+        """Character -> its value, for ``characters`` (None: all): a list of one value per
+        character, or one value (with ``points``, a list of numbers is one latent point) for all."""
+        chosen = list(range(self.batch)) if characters is None else self._indices(characters, what)
         if isinstance(values, (list, tuple, np.ndarray)) and not (points and _is_point(values)):
-            if len(values) != B:
-                raise MotionManifoldError(f"{what}: {len(values)} values for {B} characters")
-            return list(values)
-        return [values] * B
+            if len(values) != len(chosen):
+                raise MotionManifoldError(f"{what}: {len(values)} values for {len(chosen)} characters")
+            return dict(zip(chosen, values, strict=True))
+        return dict.fromkeys(chosen, values)
 
-    def set_speed(self, speeds: float | Sequence[float | None] | None, over: float = 0.0) -> None:
+    def set_speed(
+        self,
+        speeds: float | Sequence[float | None] | None,
+        over: float = 0.0,
+        characters: int | Sequence[int] | None = None,
+    ) -> None:
         """Walk at these speeds (m/s, within :attr:`Run.speed_range` unless the SpeedConfig
         extrapolates; None: default control), reached by a linear ramp over ``over`` seconds from
-        each character's current command (or its walked speed), then held."""
+        each character's current command (or its walked speed), then held. ``characters``: only
+        these (one speed for all of them, or one each); the others keep their commands."""
         if not (_is_real(over) and math.isfinite(over) and over >= 0):
             raise MotionManifoldError(f"set_speed: over must be >= 0 seconds, got {over!r}")
         ramp = round(over * self._fps)
         lo, hi = self._run.speed_range
         walked = self.driver.walked_speed()
-        commands: list[Command] = []
-        for b, v in enumerate(self._values(speeds, "set_speed")):
+        commands: dict[int, Command] = {}
+        for b, v in self._values(speeds, "set_speed", characters).items():
             if v is None:
-                commands.append(None)
+                commands[b] = None
                 continue
             speed = float(v) if _is_real(v) else math.nan  # type: ignore[arg-type]
             if not math.isfinite(speed) or speed <= 0:
@@ -252,44 +300,118 @@ class Crowd:
             if not math.isfinite(start):  # not under a speed command: ramp from the walked speed
                 start = float(np.clip(walked[b], lo, hi)) if np.isfinite(walked[b]) else speed
             target = SpeedTarget(start, speed, ramp) if ramp else SpeedTarget.hold(speed)
-            commands.append(SpeedCommand(target, target.spec))
+            commands[b] = SpeedCommand(target, target.spec)
         self._apply(commands)
 
-    def set_target(self, targets: Target | Sequence[Target]) -> None:
-        """Follow these targets: a trial name, a latent point, or None (default control)."""
+    def set_target(
+        self, targets: Target | Sequence[Target], characters: int | Sequence[int] | None = None
+    ) -> None:
+        """Follow these targets: a trial name, a latent point, or None (default control);
+        ``characters`` as for :meth:`set_speed`."""
         ctx = self._run.ctx
-        commands: list[Command] = []
-        for t in self._values(targets, "set_target", points=True):
+        commands: dict[int, Command] = {}
+        for b, t in self._values(targets, "set_target", characters, points=True).items():
             if t is None:
-                commands.append(None)
+                commands[b] = None
             elif isinstance(t, str):
                 if t not in ctx.track_names:
                     raise MotionManifoldError(
                         f"set_target: no trial {t!r} (trials: {', '.join(ctx.track_names)})"
                     )
-                commands.append(TrackCommand(ctx.track_index(t), t))
+                commands[b] = TrackCommand(ctx.track_index(t), t)
             elif _is_point(t):
                 point = tuple(float(v) for v in np.asarray(t, dtype=np.float64))
                 if len(point) != ctx.latent.dim or not all(math.isfinite(v) for v in point):
                     raise MotionManifoldError(
                         f"set_target: a latent point needs {ctx.latent.dim} finite values, got {t!r}"
                     )
-                commands.append(PointCommand(point, ",".join(f"{v:g}" for v in point)))
+                commands[b] = PointCommand(point, ",".join(f"{v:g}" for v in point))
             else:
                 raise MotionManifoldError(
                     f"set_target: {t!r} is neither a trial name, a latent point nor None"
                 )
         self._apply(commands)
 
-    def _apply(self, commands: list[Command]) -> None:
-        """Every character's command at once, after all were checked (nothing half-applied)."""
-        for b, cmd in enumerate(commands):
+    def _apply(self, commands: dict[int, Command]) -> None:
+        """The characters' commands at once, after all were checked (nothing half-applied)."""
+        for b, cmd in commands.items():
             self.driver.command(b, cmd)
+
+    def add(
+        self,
+        starts: Sequence[str],
+        positions: Sequence[Sequence[float]] | None = None,
+        headings: Sequence[float] | None = None,
+    ) -> list[int]:
+        """More characters, started as :meth:`Run.controller` starts them and with this crowd's
+        settings, stepped with the others from the next step on; their indices."""
+        default, speed, precision, compile = self._options
+        new = self._run.controller(starts, default, speed, precision, compile, positions, headings)
+        first = self.batch
+        self.join(new)
+        return list(range(first, self.batch))
+
+    def remove(self, index: int | Sequence[int]) -> None:
+        """Drop these characters; the others keep their order (and renumber from 0)."""
+        self.split(index)
+
+    def split(self, index: int | Sequence[int]) -> Crowd:
+        """These characters (in this order) as a crowd of their own, taken out of this one: they
+        keep their state and commands, and can be stepped apart (a paused group) and joined again."""
+        chosen = self._indices(index, "split")
+        out = self._take(chosen)
+        self._keep([b for b in range(self.batch) if b not in set(chosen)])
+        return out
+
+    def join(self, other: Crowd) -> None:
+        """Append ``other``'s characters (a copy of their state and commands; ``other`` is left
+        as it was) to this crowd, after its own."""
+        if not isinstance(other, Crowd):
+            raise MotionManifoldError(f"join: {other!r} is not a Crowd")
+        if other._run is not self._run:
+            raise MotionManifoldError("join: the crowds drive different runs")
+        if other._options[:3] != self._options[:3]:
+            raise MotionManifoldError("join: the crowds have different default, speed or precision settings")
+        frame = self.frame
+        self.driver.extend(other.driver)
+        self._xz = np.concatenate([self._xz, other._xz])
+        self._heading = np.concatenate([self._heading, other._heading])
+        self.frame = Frame(
+            np.concatenate([frame.root, other.frame.root]),
+            np.concatenate([frame.heading, other.frame.heading]),
+            np.concatenate([frame.speed, other.frame.speed]),
+            np.concatenate([frame.commanded, other.frame.commanded]),
+            torch.cat([frame._latent, other.frame._latent.to(frame._latent.device)]),
+            torch.cat([frame._pose, other.frame._pose.to(frame._pose.device)]),
+            self._run,
+        )
+
+    def _indices(self, index: int | Sequence[int], what: str) -> list[int]:
+        chosen: list[object] = [index] if _is_int(index) else list(index)  # type: ignore[arg-type]
+        ok = all(_is_int(b) and 0 <= b < self.batch for b in chosen)  # type: ignore[operator]
+        if not ok or len(set(chosen)) != len(chosen):
+            raise MotionManifoldError(f"{what}: {index!r} are not distinct characters of 0..{self.batch - 1}")
+        return [int(b) for b in chosen]  # type: ignore[call-overload]
+
+    def _take(self, index: list[int]) -> Crowd:
+        out = copy.copy(self)
+        out.driver = self.driver.take(index)
+        out._xz, out._heading = self._xz[index].copy(), self._heading[index].copy()
+        out.frame = self.frame.take(index)
+        return out
+
+    def _keep(self, index: list[int]) -> None:
+        kept = self._take(index)
+        self.driver, self._xz, self._heading, self.frame = kept.driver, kept._xz, kept._heading, kept.frame
 
     def release(self) -> None:
         """Every character back to default control."""
         for b in range(self.batch):
             self.driver.command(b, None)
+
+    def commanded(self) -> Array:
+        """(B,) each character's commanded speed now (m/s; NaN where not under a speed command)."""
+        return self.driver.commanded_speeds()
 
     def commands(self) -> list[str]:
         """What each character follows now ("" for default control)."""
@@ -297,6 +419,8 @@ class Crowd:
 
     def step(self) -> Frame:
         """One frame (1 / fps s) for every character."""
+        if self.batch == 0:
+            raise MotionManifoldError("step: the crowd has no characters (add some first)")
         out = self.driver.step()
         self.frame = self._frame(out.latent, out.pose)
         return self.frame
@@ -315,7 +439,75 @@ class Crowd:
             self._xz, self._heading = advance_root(self._xz, self._heading, scalars, self._fps)
         root = np.empty((len(scalars), 3))
         root[:, 0], root[:, 1], root[:, 2] = self._xz[:, 0], scalars[:, HEIGHT], self._xz[:, 1]
-        return Frame(root, self._heading.copy(), self.driver.walked_speed(), latent_t, pose_t, self._run)
+        walked, commanded = self.driver.walked_speed(), self.driver.commanded_speeds()
+        return Frame(root, self._heading.copy(), walked, commanded, latent_t, pose_t, self._run)
+
+
+class Recording:
+    """One character's frames as they were stepped, kept to be written as BVH: the last ``limit``
+    frames (None: all), in preallocated float32 arrays (a long live session stays bounded)."""
+
+    def __init__(self, run: Run, limit: int | None = None, name: str = "recording") -> None:
+        if limit is not None and (not _is_int(limit) or limit < 1):
+            raise MotionManifoldError(f"Recording: limit must be >= 1 frames or None, got {limit!r}")
+        self._run, self.limit, self.name = run, limit, name
+        width = len(run.frames.stats.mean)
+        size = 256 if limit is None else min(limit, 256)
+        self._pose = np.zeros((size, width), dtype=np.float32)
+        self._place = np.zeros((size, 3))  # root x, z and heading: where the kept frames start
+        self._next = 0  # frames added in all
+
+    def __len__(self) -> int:
+        return self._next if self.limit is None else min(self._next, self.limit)
+
+    def add(self, frame: Frame, character: int = 0) -> None:
+        """Keep ``character``'s part of ``frame``."""
+        if self.limit is None and self._next == len(self._pose):  # grow by doubling
+            self._pose = np.concatenate([self._pose, np.zeros_like(self._pose)])
+            self._place = np.concatenate([self._place, np.zeros_like(self._place)])
+        elif self.limit is not None and self._next >= len(self._pose) and len(self._pose) < self.limit:
+            grow = min(len(self._pose), self.limit - len(self._pose))
+            self._pose = np.concatenate([self._pose, np.zeros((grow, self._pose.shape[1]), np.float32)])
+            self._place = np.concatenate([self._place, np.zeros((grow, 3))])
+        slot = self._next % len(self._pose)
+        self._pose[slot] = frame.pose[character]
+        root = frame.root[character]
+        self._place[slot] = root[0], root[2], frame.heading[character]
+        self._next += 1
+
+    def _ordered(self) -> tuple[Array, Array]:
+        size, n = len(self._pose), len(self)
+        start = (self._next - n) % size
+        order = (start + np.arange(n)) % size
+        return self._pose[order].astype(np.float64), self._place[order]
+
+    def copy(self) -> Recording:
+        """A copy that later :meth:`add` calls leave as it is (to write while recording goes on)."""
+        out = copy.copy(self)
+        out._pose, out._place = self._pose.copy(), self._place.copy()
+        return out
+
+    def to_motion(self) -> Motion:
+        """The kept frames as a Motion on the source skeleton, placed where they were."""
+        if len(self) == 0:
+            raise MotionManifoldError(f"{self.name}: nothing recorded")
+        poses, place = self._ordered()
+        return self._run.frames.decode(poses, RootStart(*(float(v) for v in place[0])), self.name)
+
+    def write_bvh(self, path: str | Path) -> Path:
+        """The kept frames as a BVH file (atomically written)."""
+        out = _bvh_path(path)
+        write_bvh(self.to_motion(), out)
+        return out
+
+
+def _bvh_path(path: str | Path) -> Path:
+    out = Path(path)
+    if not out.parent.is_dir():
+        raise MotionManifoldError(f"{out}: folder {out.parent} does not exist")
+    if out.suffix.lower() != ".bvh":
+        raise MotionManifoldError(f"{out}: name a .bvh file")
+    return out
 
 
 def _numpy(t: torch.Tensor) -> Array:

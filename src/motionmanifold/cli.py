@@ -529,6 +529,56 @@ def reproduce(
     typer.echo(f"wrote {path}")
 
 
+@app.command()
+def serve(
+    run: Annotated[Path, typer.Argument(help="Run folder (fit + train).")],
+    host: Annotated[
+        str, typer.Option(help="Address to listen on (loopback unless told otherwise).")
+    ] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Port to listen on (0: any free one).")] = 8000,
+    characters_max: Annotated[int, typer.Option(help="Characters per session.")] = 16,
+    sessions_max: Annotated[int, typer.Option(help="Sessions (browser tabs) at once.")] = 64,
+    characters_total_max: Annotated[
+        int, typer.Option(help="Characters of all sessions together (what the machine steps at 60 Hz).")
+    ] = 64,
+    record: Annotated[
+        Path | None,
+        typer.Option(help="Save every character shown as BVH when it leaves (out.bvh, out_2.bvh, ...)."),
+    ] = None,
+    recipe: Annotated[str, typer.Option(help="Trained recipe to drive: tracking or paper.")] = "tracking",
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    web: Annotated[
+        Path | None, typer.Option(help="The page's folder (default: the repository's web/).")
+    ] = None,
+) -> None:
+    """Live control in the browser: a local web server streaming characters you steer."""
+    from .errors import MotionManifoldError
+    from .server.app import serve as run_server
+    from .server.options import ServerOptions
+
+    _check_device(device)
+    for name, value in (
+        ("--characters-max", characters_max),
+        ("--sessions-max", sessions_max),
+        ("--characters-total-max", characters_total_max),
+    ):
+        if value < 1:
+            raise MotionManifoldError(f"{name} must be >= 1, got {value}")
+    if not 0 <= port < 65536:
+        raise MotionManifoldError(f"--port must be in 0-65535, got {port}")
+    opts = ServerOptions(
+        host=host,
+        port=port,
+        characters_max=characters_max,
+        sessions_max=sessions_max,
+        characters_total_max=characters_total_max,
+        record=record,
+        device=device,
+        recipe=recipe,
+    )
+    run_server(run, opts, web)
+
+
 def _check_device(device: str) -> None:
     from .devices import check_device
 

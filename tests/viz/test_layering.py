@@ -81,3 +81,28 @@ def test_the_checks_see_the_imports() -> None:
     assert "viz.backend" in graph["viz.manifold_plot"]
     assert "evaluation.report" in graph["evaluation.reproduce"]
     assert "evaluation.experiments" in graph["evaluation.types"]
+
+
+def test_the_facades_stay_on_top_and_the_server_calls_only_the_api() -> None:
+    """api.py and cli.py sit beside each other over the packages, which import neither; the server
+    package is a layer over the public API alone (its own modules and ``api``, nothing below)."""
+    graph = _imports()
+    on_top = ("api", "cli", "server")
+    entry = ("", "__main__")  # the package's lazy re-export of the API, and `python -m`
+    wrong = [
+        f"{mod} imports {dep}"
+        for mod, deps in graph.items()
+        for dep in deps
+        if mod.split(".")[0] not in (*on_top, *entry) and dep.split(".")[0] in on_top
+    ]
+    assert wrong == []
+    server = {mod: deps for mod, deps in graph.items() if mod.split(".")[0] == "server"}
+    assert {"server.app", "server.stage", "server.protocol"} <= set(server)
+    below = [
+        f"{m} imports {d}"
+        for m, deps in server.items()
+        for d in deps
+        if d.split(".")[0] not in ("server", "api")
+    ]
+    assert below == []
+    assert "api" in server["server.stage"]

@@ -14,8 +14,9 @@ synthesis keeps the GRU in the regime it was trained in (0 = never).
 
 from __future__ import annotations
 
+import copy
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import torch
@@ -75,6 +76,7 @@ class Controller:
         if precision not in ("float32", "float64"):
             raise MotionManifoldError(f"precision must be float32 or float64, got {precision!r}")
         self.device = next(model.parameters()).device
+        self._source = (id(model), id(decoder), precision)  # what a batch may be extended with
         self.net = StreamingDYN(model, decoder_in(decoder, precision))
         self.reset_every = reset_every
         with torch.inference_mode():
@@ -102,6 +104,39 @@ class Controller:
     @property
     def batch(self) -> int:
         return int(self.x.shape[0])
+
+    def take(self, index: Sequence[int]) -> Controller:
+        """A controller of these characters (in this order), their state copied, sharing the
+        network: with :meth:`extend`, what lets a batch gain and lose characters between steps."""
+        idx = torch.as_tensor(list(index), dtype=torch.long, device=self.device)
+        out = copy.copy(self)
+        with torch.inference_mode():
+            out._ring = self._ring[:, idx].contiguous()
+            out.x, out.pose, out._e = self.x[idx], self.pose[idx], self._e[idx]
+            out._h = None if self._h is None else self._h[:, idx].contiguous()
+        return out
+
+    def extend(self, other: Controller) -> None:
+        """Append ``other``'s characters (copied) to this batch; both must step the same network."""
+        if other._source != self._source:
+            raise MotionManifoldError("extend: the controllers step different networks or decoders")
+        n = self.net.n
+        with torch.inference_mode():
+            # other's n latest projections, oldest first, placed so that this ring's window
+            # (which starts at slot count % n) reads them oldest first too
+            theirs = torch.roll(other._window(), shifts=self._count % n, dims=0)
+            self._ring = torch.cat([self._ring, torch.cat([theirs, theirs])], dim=1)
+            if self._h is not None or other._h is not None:
+                self._h = torch.cat([self._state(), other._state()], dim=1)
+            self.x = torch.cat([self.x, other.x])
+            self.pose = torch.cat([self.pose, other.pose])
+            self._e = torch.cat([self._e, other._e])
+
+    def _state(self) -> torch.Tensor:
+        """Phi's hidden state, made from the current window before the first step (as step does)."""
+        if self._h is None:
+            self._h = self.net.initial_state(self.net.keys(self._window()))
+        return self._h
 
     def embed(self, states: torch.Tensor) -> ControlContext:
         """A control context from latent states (B, n, d), (n, d) (shared by all) or (d,) (repeated)."""

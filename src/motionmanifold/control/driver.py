@@ -19,6 +19,7 @@ drives it one command at a time.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -113,6 +114,43 @@ class Driver:
                 self.batch, self.ctx.latent.frames.fps, self.speed, self.ctx.speeds
             )
         return self._governor
+
+    def take(self, index: Sequence[int]) -> Driver:
+        """A driver of these characters (in this order), their commands and state copied, sharing
+        the context: with :meth:`extend`, what lets a batch gain and lose characters."""
+        idx = np.asarray(index, dtype=np.int64).reshape(-1)
+        if idx.size and (idx.min() < 0 or idx.max() >= self.batch):
+            raise MotionManifoldError(f"no character {idx.tolist()} in a batch of {self.batch}")
+        out = copy.copy(self)
+        out.controller = self.controller.take(idx.tolist())
+        out.commands = [self.commands[i] for i in idx]
+        out._held = [self._held[i] for i in idx]
+        out._since, out._rows = self._since[idx].copy(), self._rows[idx].copy()
+        out._track_before, out.blend_speed = self._track_before[idx].copy(), self.blend_speed[idx].copy()
+        where = {int(b): i for i, b in enumerate(idx)}
+        out._points = {where[b]: pk for b, pk in self._points.items() if b in where}
+        out.walked = self.walked.take(idx)
+        out._governor = None if self._governor is None else self._governor.take(idx)
+        return out
+
+    def extend(self, other: Driver) -> None:
+        """Append ``other``'s characters (their commands and state) to this batch."""
+        if other.ctx is not self.ctx:
+            raise MotionManifoldError("extend: the drivers control different runs")
+        if (other.speed, other.default, other.track_gain) != (self.speed, self.default, self.track_gain):
+            raise MotionManifoldError("extend: the drivers have different speed, default or track settings")
+        B = self.batch
+        if self._governor is not None or other._governor is not None:
+            self.governor.extend(other.governor)  # both made on demand, then joined
+        self.controller.extend(other.controller)
+        self.commands += other.commands
+        self._held += other._held
+        self._since = np.concatenate([self._since, other._since])
+        self._rows = np.concatenate([self._rows, other._rows])
+        self._track_before = np.concatenate([self._track_before, other._track_before])
+        self.blend_speed = np.concatenate([self.blend_speed, other.blend_speed])
+        self._points.update({B + b: pk for b, pk in other._points.items()})
+        self.walked.extend(other.walked)
 
     def walked_speed(self) -> Array:
         """Each character's forward speed over the trailing window (m/s, SpeedConfig.window)."""
@@ -248,10 +286,8 @@ class Driver:
         self.blend_speed[chars] = blend
         slow, fast, w = ctx.speeds.bracket(blend)
         xc = x[torch.as_tensor(chars, device=ctx.device)]
-        rows = [
-            ctx.tracks.align(xc, torch.as_tensor(trials, device=ctx.device), ctx.track_X).cpu().numpy()
-            for trials in (slow, fast)
-        ]
+        both = torch.as_tensor(np.stack([slow, fast]), device=ctx.device)
+        rows = list(ctx.tracks.align(xc, both, ctx.track_X).cpu().numpy())
         if self.speed.align == "phase":
             # the lighter-weighted trial's window at the heavier one's gait phase
             for i in range(len(chars)):

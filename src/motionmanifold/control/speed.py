@@ -15,6 +15,7 @@ the walked speed meets the command; it is clamped to the trials' range (to a mar
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -166,22 +167,37 @@ class WalkedSpeed:
         self._walked = np.zeros((length, batch))
         self._sum = np.zeros(batch)
         self._slot = 0
-        self._count = 0  # frames in the window (up to its length)
+        self._count = np.zeros(batch, dtype=np.int64)  # frames in each window (up to its length)
 
     def observe(self, forward: Array) -> None:
         """One frame's forward root velocity (B,) in m/s, for every character."""
         self._sum += forward - self._walked[self._slot]
         self._walked[self._slot] = forward
         self._slot = (self._slot + 1) % self.length
-        self._count = min(self._count + 1, self.length)
+        self._count = np.minimum(self._count + 1, self.length)
         if self._slot == 0:  # once a window, the exact sum: the running one gathers rounding
             self._sum = self._walked.sum(axis=0)
 
     def mean(self) -> Array:
-        """(B,) m/s; NaN before the first frame."""
-        if self._count == 0:
-            return np.full(self._walked.shape[1], np.nan)
-        return self._sum / self._count
+        """(B,) m/s; NaN before a character's first frame."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self._count > 0, self._sum / np.maximum(self._count, 1), np.nan)
+
+    def take(self, index: NDArray[np.int64]) -> WalkedSpeed:
+        """The windows of these characters (copied)."""
+        out = WalkedSpeed(len(index), self.length)
+        out._walked, out._sum = self._walked[:, index].copy(), self._sum[index].copy()
+        out._slot, out._count = self._slot, self._count[index].copy()
+        return out
+
+    def extend(self, other: WalkedSpeed) -> None:
+        """Append ``other``'s characters, their windows rotated onto this one's slot."""
+        if other.length != self.length:
+            raise MotionManifoldError("extend: speed windows of different lengths")
+        theirs = np.roll(other._walked, self._slot - other._slot, axis=0)
+        self._walked = np.concatenate([self._walked, theirs], axis=1)
+        self._sum = np.concatenate([self._sum, other._sum])
+        self._count = np.concatenate([self._count, other._count])
 
 
 class SpeedGovernor:
@@ -194,6 +210,15 @@ class SpeedGovernor:
         lo, hi = speed_map.low, speed_map.high
         reach = cfg.margin * (hi - lo) if cfg.extrapolate else 0.0
         self.bounds = (lo - reach, hi + reach)
+
+    def take(self, index: NDArray[np.int64]) -> SpeedGovernor:
+        """The integral states of these characters (copied)."""
+        out = copy.copy(self)
+        out.offset = self.offset[index].copy()
+        return out
+
+    def extend(self, other: SpeedGovernor) -> None:
+        self.offset = np.concatenate([self.offset, other.offset])
 
     def reset(self, chars: NDArray[np.int64]) -> None:
         """A new speed command after another kind of control: the integral starts from 0."""

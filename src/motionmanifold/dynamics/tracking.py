@@ -83,10 +83,11 @@ class TrackTable:
         )
 
     def align(self, x: torch.Tensor, trials: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
-        """Row (B,) of each character's track trial ``trials`` (B,) nearest to its state x (B, d)."""
+        """Row (B,) of each character's track trial ``trials`` (B,) nearest to its state x (B, d);
+        for ``trials`` (K, B), K trials each, rows (K, B) (the distances computed once)."""
         d2 = torch.cdist(x.detach().float(), X.float()).square()
         d2 = d2.masked_fill(~self.allowed[trials], float("inf"))
-        return d2.argmin(dim=1)
+        return d2.argmin(dim=-1)
 
 
 @dataclass(frozen=True, eq=False)

@@ -342,7 +342,8 @@ class Stage:
         if len(session.ids) >= opts.characters_max:
             self._error(session, f"this scene has the most characters allowed ({opts.characters_max})")
             return
-        parked = sum(s.parked.batch for s in self.sessions.values() if s.parked is not None)
+        # list(): the event loop may open a session meanwhile (a copy of a dict is atomic)
+        parked = sum(s.parked.batch for s in list(self.sessions.values()) if s.parked is not None)
         if len(self.rows) + parked >= opts.characters_total_max:
             self._error(session, f"the server runs the most characters it can ({opts.characters_total_max})")
             return

@@ -1,11 +1,12 @@
 """The latent space over its GP confidence (the paper's Fig. 3a): a variance heatmap behind the
-training paths, one colour per trial, legend ordered by speed."""
+training paths, one colour per trial, legend ordered by speed; past LEGEND_TRIALS_MAX trials the
+paths are coloured by speed on a colour bar instead (a legend of 48 trials runs off the figure)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -13,6 +14,8 @@ from numpy.typing import NDArray
 
 from ..fileio import atomic_path
 from .backend import pyplot
+
+LEGEND_TRIALS_MAX = 16
 
 
 class VarianceDecoder(Protocol):
@@ -64,6 +67,28 @@ def plot_manifold(
     """Write the figure to ``path`` (PNG). ``bounds`` splits X into trials (in speed order);
     ``paths`` adds extra latent paths (e.g. syntheses), drawn dashed."""
     plt = pyplot()
+    fig = draw_manifold(decoder, X, bounds, names, speeds, dims, title, paths)
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+
+
+def draw_manifold(
+    decoder: VarianceDecoder,
+    X: NDArray[np.float64],
+    bounds: Sequence[int],
+    names: Sequence[str],
+    speeds: Sequence[float],
+    dims: tuple[int, int] = (0, 1),
+    title: str = "",
+    paths: Sequence[tuple[str, NDArray[np.float64]]] = (),
+) -> Any:
+    """The figure of :func:`plot_manifold` (a matplotlib Figure), laid out, not yet written."""
+    plt = pyplot()
+    from matplotlib import patheffects
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
     A, B, var = variance_grid(decoder, X, dims)
     fig, ax = plt.subplots(figsize=(8, 6.5), dpi=120)
     # confidence = low variance; red high, blue low, as in the paper's Fig. 3a
@@ -71,13 +96,18 @@ def plot_manifold(
         A, B, var, cmap="jet_r", shading="auto", vmin=0.0, vmax=float(decoder.log_variance.exp())
     )
     fig.colorbar(mesh, ax=ax, label="GP variance (eq. 4): red = high confidence, blue = low")
-    from matplotlib import patheffects
-
     halo = [patheffects.withStroke(linewidth=2.4, foreground="white")]
-    colours = plt.get_cmap("viridis")(np.linspace(0, 1, len(names)))
+    many = len(names) > LEGEND_TRIALS_MAX
+    viridis = plt.get_cmap("viridis")
+    if many:
+        norm = Normalize(min(speeds), max(speeds))
+        colours = viridis(norm(np.asarray(speeds, dtype=np.float64)))
+        fig.colorbar(ScalarMappable(norm, viridis), ax=ax, label=f"trial speed (m/s), {len(names)} trials")
+    else:
+        colours = viridis(np.linspace(0, 1, len(names)))
     for k, (name, speed) in enumerate(zip(names, speeds, strict=True)):
         seg = X[bounds[k] : bounds[k + 1]]
-        label = f"{name} ({speed:.2f} m/s)"
+        label = None if many else f"{name} ({speed:.2f} m/s)"
         ax.plot(
             seg[:, dims[0]], seg[:, dims[1]], "-", lw=1.1, color=colours[k], path_effects=halo, label=label
         )
@@ -87,8 +117,12 @@ def plot_manifold(
     ax.set_xlabel(f"latent dim {dims[0] + 1}")
     ax.set_ylabel(f"latent dim {dims[1] + 1}")
     ax.set_title(title or "Latent manifold: training paths over the GP variance")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.32, 1.0), title="trial (slow to fast)")
+    if not many or paths:
+        ax.legend(
+            fontsize=7,
+            loc="upper left",
+            bbox_to_anchor=(1.32 if not many else 1.5, 1.0),
+            title="path" if many else "trial (slow to fast)",
+        )
     fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+    return fig

@@ -26,7 +26,8 @@ class FlatDecoder:
 def trials(n: int) -> tuple[np.ndarray, list[int], list[str], list[float]]:
     rng = np.random.default_rng(0)
     X = np.concatenate([np.cumsum(rng.normal(0, 0.05, (40, 3)), axis=0) + k * 0.05 for k in range(n)])
-    return X, list(range(0, 40 * n + 1, 40)), [f"16_{k:02d}" for k in range(n)], list(np.linspace(0.7, 4.2, n))
+    names = [f"16_{k:02d}" for k in range(n)]
+    return X, list(range(0, 40 * n + 1, 40)), names, list(np.linspace(0.7, 4.2, n))
 
 
 def inside(fig: object, artist: object) -> bool:

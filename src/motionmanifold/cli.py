@@ -233,7 +233,13 @@ def fit(
     ),
     data_opt: DataOpt = None,
     latent_dim: Annotated[int, typer.Option(help="Latent dimension d.")] = 3,
-    inducing: Annotated[int | None, typer.Option(help="Sparse model with M inducing points.")] = None,
+    inducing: Annotated[
+        int | None,
+        typer.Option(
+            help="Sparse model with M inducing points; 0: the exact model "
+            "(default: exact up to 4,000 frames, else M=512)."
+        ),
+    ] = None,
     fps: Annotated[float, typer.Option(help="Frame rate of the poses (the paper: 60).")] = 60.0,
     iters: Annotated[int, typer.Option(help="L-BFGS iterations at full resolution.")] = 80,
     seed: Annotated[int, typer.Option(help="Seed (random init, inducing points).")] = 0,
@@ -258,12 +264,15 @@ def fit(
     """Fit the GPLVM manifold to the pose frames (paper Section 2.1); writes RUN/."""
     from .manifold.gplvm import GPLVMConfig
     from .manifold.run import FitOptions, fit_run
+    from .manifold.settings import AUTO_SPARSE_FRAMES
 
     _check_device(device)
+    if inducing is not None and inducing < 0:
+        raise MotionManifoldError(f"--inducing must be >= 0 (0: the exact model), got {inducing}")
     cfg = GPLVMConfig(
         latent_dim=latent_dim,
         max_iters=iters,
-        inducing=inducing,
+        inducing=inducing or None,
         seed=seed,
         device=device,
         back_constraint_basis=back_constraint,
@@ -278,6 +287,7 @@ def fit(
         plot_dims=dims,
         gplvm=cfg,
         exclude=tuple(exclude or ()),
+        sparse_above=AUTO_SPARSE_FRAMES if inducing is None else None,
     )
     with _progress("fit", _fit_iterations(cfg), "{done}/{total} it") as (update, _):
         manifold = fit_run(opts, _fit_reporter(update))

@@ -44,6 +44,7 @@ def test_fit_writes_a_complete_run(slice_dir: Path, tmp_path: Path) -> None:
     rows = list(csv.DictReader((run / "fit_log.csv").open()))
     assert rows[-1]["stage"] == "full" and float(rows[-1]["objective"]) < float(rows[0]["objective"])
     assert cfg["result"]["objective"] == pytest.approx(float(rows[-1]["objective"]), rel=1e-6)
+    assert len(cfg["result"]["lengthscale_spread"]) == 3 and cfg["result"]["collapsed_dims"] == []
     img = Image.open(run / "manifold.png")
     assert img.size[0] > 600 and img.size[1] > 500
     m = load_manifold(run / "manifold.npz")
@@ -86,3 +87,29 @@ def test_fit_leaves_out_excluded_trials(slice_dir: Path, tmp_path: Path) -> None
     assert m.frames.names == ("07_04",) and m.X.shape == (225, 3)
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["options"]["exclude"] == ["07_12"] and set(cfg["data_hashes"]) == {"07.asf", "07_04.amc"}
+
+
+def test_large_data_gets_a_sparse_model_unless_told(
+    slice_dir: Path, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Above FitOptions.sparse_above frames (the command line: 4,000) the fit is sparse and says so;
+    ``--inducing 0`` keeps the exact model, a given M is kept."""
+    from motionmanifold.manifold.gplvm import GPLVMConfig
+    from motionmanifold.manifold.run import FitOptions, fit_run
+
+    cfg = GPLVMConfig(max_iters=2, warm_start_iters=2)
+    with caplog.at_level("WARNING"):
+        m = fit_run(
+            FitOptions(out=tmp_path / "auto", data=slice_dir, gplvm=cfg, sparse_above=300, sparse_inducing=40)
+        )
+    assert m.model.decoder.is_sparse and m.model.decoder.Z.shape[0] <= 40
+    assert json.loads((tmp_path / "auto" / "config.json").read_text())["gplvm"]["inducing"] == 40
+    assert "347 frames (more than 300): a sparse GPLVM with 40 inducing points" in caplog.text
+    exact = fit_run(FitOptions(out=tmp_path / "exact", data=slice_dir, gplvm=cfg, sparse_above=400))
+    assert not exact.model.decoder.is_sparse
+    # the command line: below 4,000 frames exact; --inducing 0 is the exact model, a negative M refused
+    r = fit(str(slice_dir), "-o", str(tmp_path / "cli"), "--iters", "2", "--inducing", "0")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "cli" / "config.json").read_text())["gplvm"]["inducing"] is None
+    r = fit(str(slice_dir), "-o", str(tmp_path / "neg"), "--inducing", "-3")
+    assert r.returncode == 2 and "--inducing must be >= 0" in r.stderr

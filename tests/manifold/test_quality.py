@@ -45,3 +45,17 @@ def test_reconstruction_error_is_zero_for_the_data_and_grows_with_noise(dataset6
     # the pose in the heading frame: the root sits at the origin of the ground plane
     local = local_joint_positions(ds["07_12"])
     np.testing.assert_allclose(local[:, 0, [0, 2]], 0.0, atol=1e-12)
+
+
+def test_a_collapsed_lengthscale_is_told_from_a_short_one() -> None:
+    """Subject 07's short third lengthscale (0.065 over a spread of 0.32) is not a collapse; a
+    lengthscale of a few hundredths over a spread of 1 is."""
+    from motionmanifold.manifold.quality import collapsed_dims, lengthscale_spread
+    from motionmanifold.manifold.settings import COLLAPSE_RATIO
+
+    rng = np.random.default_rng(0)
+    X07 = rng.normal(size=(500, 3)) * [1.25, 1.12, 0.32]
+    assert collapsed_dims(np.array([0.53, 0.37, 0.065]), X07, COLLAPSE_RATIO) == []
+    X16 = rng.normal(size=(500, 3))
+    assert collapsed_dims(np.array([0.35, 0.016, 0.24]), X16, COLLAPSE_RATIO) == [1]
+    np.testing.assert_allclose(lengthscale_spread(np.ones(3), X16), 1 / X16.std(axis=0))

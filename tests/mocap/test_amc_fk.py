@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from motionmanifold.mocap.amc import read_amc
+from motionmanifold.mocap.amc import hold_zero_start, read_amc
+from motionmanifold.mocap.asf import AsfSkeleton
 from motionmanifold.mocap.kinematics import forward_kinematics
 
 pytestmark = pytest.mark.realdata
@@ -112,6 +113,20 @@ def parse_amc_minimal(path: Path) -> list[dict[str, list[float]]]:
     return frames
 
 
+def held_zero_start(frames: list[dict[str, list[float]]], longest: int = 30) -> list[dict[str, list[float]]]:
+    """The data README's quirk, undone as the reader documents it: a bone's leading all-zero
+    frames (07_05's right foot for 7 frames, ...) take the values of its first captured frame."""
+    out = [dict(f) for f in frames]
+    for bone in frames[0]:
+        if bone == "root":
+            continue
+        first = next((i for i, f in enumerate(frames) if any(v != 0.0 for v in f[bone])), None)
+        if first is not None and 0 < first <= longest:
+            for f in out[:first]:
+                f[bone] = frames[first][bone]
+    return out
+
+
 @dataclass
 class ClassicFk:
     root_position: np.ndarray  # (N, 3) metres
@@ -168,7 +183,7 @@ def asf_minimal(data_dir: Path) -> Asf:
 @pytest.fixture(scope="module")
 def classic(data_dir: Path, asf_minimal: Asf) -> dict[str, ClassicFk]:
     return {
-        trial: classic_cmu_fk(asf_minimal, parse_amc_minimal(data_dir / f"{trial}.amc"))
+        trial: classic_cmu_fk(asf_minimal, held_zero_start(parse_amc_minimal(data_dir / f"{trial}.amc")))
         for trial in ("07_01", "07_12")
     }
 
@@ -292,3 +307,35 @@ def test_feet_reach_the_floor_and_head_height(trial: str, dataset) -> None:
     assert np.all(head < 1.8)
     # the head is the highest joint in every frame of a walk
     assert np.all(pos[..., 1].argmax(axis=1) == sk.index("head"))
+
+
+def test_zero_filled_first_frames_are_held_and_reported(
+    data_dir: Path, asf: AsfSkeleton, caplog: pytest.LogCaptureFixture
+) -> None:
+    """07_05's right foot is all zeros for its first 7 frames (the data README): the reader holds
+    them at frame 8 and says so; other bones and other trials are left as they are."""
+    with caplog.at_level("WARNING"):
+        m = read_amc(data_dir / "07_05.amc", asf)
+    assert "07_05.amc: zero-filled first frames held" in caplog.text and "rfoot (7), rtoes (7)" in caplog.text
+    j = m.skeleton.names.index("rfoot")
+    np.testing.assert_array_equal(m.rotations[:7, j], np.broadcast_to(m.rotations[7, j], (7, 3, 3)))
+    assert not np.allclose(m.rotations[7, j], m.rotations[30, j])
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        read_amc(data_dir / "07_01.amc", asf)
+    assert caplog.text == ""
+
+
+def test_hold_zero_start_only_touches_short_leading_runs() -> None:
+    spans = {"root": (0, 6), "a": (6, 8), "b": (8, 9), "c": (9, 10), "d": (10, 11)}
+    v = np.ones((50, 11))
+    v[:3, 6:8] = 0.0  # a: 3 zero frames, then values: held
+    v[:40, 8] = 0.0  # b: a run longer than ZERO_START_MAX: left
+    v[:, 9] = 0.0  # c: zero throughout (a bone that does not move): left
+    v[:5, 0:6] = 0.0  # the root: left
+    v[10:12, 10] = 0.0  # d: zeros later on: left
+    out, held = hold_zero_start(v, spans)
+    assert held == {"a": 3}
+    np.testing.assert_array_equal(out[:3, 6:8], np.ones((3, 2)))
+    np.testing.assert_array_equal(np.delete(out, [6, 7], axis=1), np.delete(v, [6, 7], axis=1))
+    assert v[0, 6] == 0.0  # the input is not changed

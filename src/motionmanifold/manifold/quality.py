@@ -70,3 +70,17 @@ def loop_closure(X: Array, bounds: tuple[int, ...], fps: float, period_s: list[f
         extent = float(np.linalg.norm(seg.max(axis=0) - seg.min(axis=0)))
         out.append(float(np.linalg.norm(seg[lag:] - seg[:-lag], axis=1).mean() / extent))
     return out
+
+
+def lengthscale_spread(lengthscales: Array, X: Array) -> Array:
+    """Per latent dimension, the kernel's lengthscale over the latents' spread (standard deviation)
+    along it: how far, in the paths' own scale, the GP's correlation reaches (see
+    settings.COLLAPSE_RATIO)."""
+    spread = np.asarray(X, dtype=np.float64).std(axis=0)
+    ratio: Array = np.asarray(lengthscales, dtype=np.float64) / np.maximum(spread, 1e-300)
+    return ratio
+
+
+def collapsed_dims(lengthscales: Array, X: Array, ratio: float) -> list[int]:
+    """The latent dimensions whose lengthscale is below ``ratio`` of the latents' spread."""
+    return [int(k) for k in np.flatnonzero(lengthscale_spread(lengthscales, X) < ratio)]

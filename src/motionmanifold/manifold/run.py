@@ -8,9 +8,12 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+
+import numpy as np
 
 from ..errors import MotionManifoldError
 from ..features.frames import PoseFrames
@@ -20,8 +23,11 @@ from ..provenance import provenance
 from ..viz.manifold_plot import plot_manifold
 from .gplvm import GPLVMConfig, IterationLog, fit_gplvm
 from .io import Manifold, save_manifold
+from .quality import collapsed_dims, lengthscale_spread
+from .settings import AUTO_INDUCING, COLLAPSE_RATIO
 
 MANIFOLD_FILE = "manifold.npz"
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -33,6 +39,10 @@ class FitOptions:
     plot_dims: tuple[int, int] = (0, 1)
     gplvm: GPLVMConfig = field(default_factory=GPLVMConfig)
     exclude: tuple[str, ...] = ()  # trials left out of the fit (to test control by unseen motion)
+    # with gplvm.inducing None, a sparse model of ``sparse_inducing`` points above this many frames
+    # (None: never); the command line's default is settings.AUTO_SPARSE_FRAMES
+    sparse_above: int | None = None
+    sparse_inducing: int = AUTO_INDUCING
 
 
 def without(dataset: MocapDataset, exclude: tuple[str, ...]) -> MocapDataset:
@@ -60,6 +70,17 @@ def fit_run(opts: FitOptions, progress: Callable[[IterationLog], None] | None = 
         raise MotionManifoldError(f"--dims {opts.plot_dims} must be two different dims in 0..{d - 1}")
     dataset = without(load_dataset(opts.data, fps=opts.fps), opts.exclude)
     frames = PoseFrames.from_dataset(dataset)
+    gplvm = opts.gplvm
+    n = int(frames.Y.shape[0])
+    if opts.sparse_above is not None and gplvm.inducing is None and n > opts.sparse_above:
+        gplvm = replace(gplvm, inducing=opts.sparse_inducing)
+        _log.warning(
+            "fit: %d frames (more than %d): a sparse GPLVM with %d inducing points "
+            "(--inducing 0 for the exact one)",
+            n,
+            opts.sparse_above,
+            opts.sparse_inducing,
+        )
     out.mkdir(parents=True, exist_ok=True)
     record: dict[str, object] = {
         "stage": "manifold",
@@ -70,7 +91,7 @@ def fit_run(opts: FitOptions, progress: Callable[[IterationLog], None] | None = 
             "plot_dims": list(opts.plot_dims),
             "exclude": list(opts.exclude),
         },
-        "gplvm": opts.gplvm.as_dict(),
+        "gplvm": gplvm.as_dict(),
         "data": {
             "trials": list(frames.names),
             "frames": int(frames.Y.shape[0]),
@@ -80,7 +101,7 @@ def fit_run(opts: FitOptions, progress: Callable[[IterationLog], None] | None = 
         "provenance": provenance(),
     }
     atomic_write_json(out / "config.json", record)
-    model = fit_gplvm(frames.Y, opts.gplvm, progress, segments=frames.bounds)
+    model = fit_gplvm(frames.Y, gplvm, progress, segments=frames.bounds)
     manifold = Manifold(model=model, frames=frames)
     save_manifold(manifold, out / MANIFOLD_FILE)
     _write_log(out / "fit_log.csv", model.history)
@@ -92,11 +113,26 @@ def fit_run(opts: FitOptions, progress: Callable[[IterationLog], None] | None = 
         frames.speeds,
         out / "manifold.png",
         dims=opts.plot_dims,
-        title=f"GPLVM latent space (d={d}{', M=' + str(opts.gplvm.inducing) if opts.gplvm.inducing else ''})",
+        title=f"GPLVM latent space (d={d}{', M=' + str(gplvm.inducing) if gplvm.inducing else ''})",
     )
+    lengthscales = np.asarray(model.params.as_dict()["lengthscales"], dtype=np.float64)
+    spread = lengthscale_spread(lengthscales, model.X)
+    collapsed = collapsed_dims(lengthscales, model.X, COLLAPSE_RATIO)
+    for k in collapsed:
+        _log.warning(
+            "fit: latent dimension %d's lengthscale collapsed to %.3g, %.2g of the latents' spread along it "
+            "(the others: %s): the manifold folds into thin bands; try the sparse model (--inducing 512) "
+            "or another --latent-dim",
+            k + 1,
+            lengthscales[k],
+            spread[k],
+            ", ".join(f"{v:.2g}" for i, v in enumerate(spread) if i != k) or "none",
+        )
     record.update(
         status="done",
         result={
+            "lengthscale_spread": [float(v) for v in spread],
+            "collapsed_dims": collapsed,
             "objective": model.objective,
             "iterations": len(model.history) - 1,
             "kernel": model.params.as_dict(),

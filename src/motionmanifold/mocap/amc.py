@@ -2,10 +2,16 @@
 
 Header keywords ``:FULLY-SPECIFIED`` and ``:DEGREES``/``:RADIANS`` are honoured; frames must be
 numbered 1..N without gaps and, being fully specified, list every animated bone exactly once.
+
+Some CMU trials start with a bone's values all exactly 0 for a few frames before the capture finds
+it (subject 16: 16_23's right arm for 3 frames, 16_28's for 6, ...): a limb snapped to the bind
+pose. Such a leading run (at most ZERO_START_MAX frames, followed by real values) is held at the
+bone's first real frame, and a warning names the file, the bones and the frames.
 """
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +24,9 @@ from .rotations import euler_to_matrix
 from .text import is_number_token, last_line, read_text, text_lines
 
 CMU_FPS = 120.0
+ZERO_START_MAX = 30  # frames (0.25 s at 120 Hz): a longer leading run of zeros is left as it is
+
+_log = logging.getLogger(__name__)
 
 
 def read_amc(path: str | Path, asf: AsfSkeleton, fps: float = CMU_FPS, name: str | None = None) -> Motion:
@@ -94,7 +103,36 @@ def parse_amc(
         raise MocapFormatError(path, 1, "AMC file is not ':FULLY-SPECIFIED'")
 
     values = _values_matrix(frame_rows, spans, width, path)
+    values, held = hold_zero_start(values, spans)
+    if held:
+        runs = ", ".join(f"{bone} ({k})" for bone, k in held.items())
+        _log.warning(
+            "%s: zero-filled first frames held at each bone's first captured frame: %s",
+            path or name or "AMC",
+            runs,
+        )
     return _build_motion(values, spans, asf, np.pi / 180.0 if degrees else 1.0, fps, name)
+
+
+def hold_zero_start(
+    values: NDArray[np.float64], spans: dict[str, tuple[int, int]], longest: int = ZERO_START_MAX
+) -> tuple[NDArray[np.float64], dict[str, int]]:
+    """``values`` with each bone's leading run of all-zero frames (1..``longest`` frames, then a
+    frame with a value that is not 0) replaced by its first such frame; and bone -> frames held.
+    The root is left alone (a trial may start at the origin)."""
+    out, held = values, {}
+    for bone, (start, stop) in spans.items():
+        if bone == "root":
+            continue
+        live = np.flatnonzero(np.any(values[:, start:stop] != 0.0, axis=1))
+        if not live.size or not 0 < live[0] <= longest:
+            continue
+        if out is values:
+            out = values.copy()
+        k = int(live[0])
+        out[:k, start:stop] = values[k, start:stop]
+        held[bone] = k
+    return out, held
 
 
 def _check_frame(

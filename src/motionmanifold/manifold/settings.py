@@ -28,7 +28,7 @@ MIN_LATENT_SPREAD = 1e-12
 
 # Frames above which `fit` fits a sparse GPLVM with AUTO_INDUCING points unless told otherwise
 # (--inducing M, or 0 for the exact model): the exact model costs O(N^3) per iteration, the sparse
-# one O(N M^2). Subject 16's 6,790 frames: exact 18.7 min with a lengthscale collapsed to 0.016;
+# one O(N M^2). Subject 16's 6,790 frames: exact 21.6 min with a lengthscale collapsed to 0.0145;
 # sparse M = 512 in 46 s, lengthscales 1.08 / 0.22 / 0.94, held-out frames reconstructed as well as
 # with M = 1,024 (2.85 against 2.90 cm). Subject 07's 2,179 frames (the paper's model) stay exact.
 AUTO_SPARSE_FRAMES = 4000
@@ -39,7 +39,7 @@ AUTO_INDUCING = 512
 # spread (standard deviation) along it: the GP then varies across it far faster than the paths
 # move, the latents fold into thin bands and the variance is near the prior around them. `fit`
 # reports it. Measured (lengthscale / spread, smallest dimension): subject 07's fits 0.18-0.20;
-# subject 16's sparse fit 0.21; subject 16's exact fit, the collapse, CALIBRATE.
+# subject 16's sparse fit 0.21; subject 16's exact fit, the collapse, 0.011 (lengthscale 0.0145).
 COLLAPSE_RATIO = 0.05
 
 

@@ -20,6 +20,7 @@ import time
 import numpy as np
 import torch
 
+from motionmanifold.errors import MotionManifoldError
 from motionmanifold.features.frames import PoseFrames
 from motionmanifold.features.pose import encode
 from motionmanifold.manifold.gplvm import GPLVMConfig, fit_gplvm, pca
@@ -74,7 +75,11 @@ def main() -> None:
     for d in (int(v) for v in args.dims.split(",")):
         cfg = GPLVMConfig(latent_dim=d, inducing=args.inducing or None, max_iters=args.iters)
         t0 = time.perf_counter()
-        fit = fit_gplvm(train.Y, cfg, segments=train.bounds)
+        try:
+            fit = fit_gplvm(train.Y, cfg, segments=train.bounds)
+        except MotionManifoldError as e:  # a fit that fails is a result too: say so, go on
+            print(f"{d:>2} {time.perf_counter() - t0:>6.0f}  the fit failed: {e}", flush=True)
+            continue
         seconds = time.perf_counter() - t0
         with torch.no_grad():
             rec = fit.decoder.decode_mean(torch.as_tensor(fit.X)).numpy()

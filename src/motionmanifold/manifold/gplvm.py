@@ -29,7 +29,7 @@ from scipy.optimize import OptimizeResult, minimize
 from ..errors import MotionManifoldError
 from .decoder import GPDecoder
 from .kernels import RBFParams, rbf
-from .linalg import Factor, robust_cholesky, sparse_factors
+from .linalg import CholeskyError, Factor, robust_cholesky, sparse_factors
 from .settings import DEFAULT_JITTER, DTYPE, DUPLICATE_INDUCING_DISTANCE, MIN_LATENT_SPREAD, JitterSettings
 
 LOG2PI = math.log(2.0 * math.pi)
@@ -443,6 +443,7 @@ def _optimize(
     n_lat = lat0.size
     n_z = 0 if Z0 is None else Z0.size
     jitter_seen = [0.0]
+    evaluated = [False]  # the start point was: later failures are line-search trial points
 
     def latents(t: torch.Tensor) -> torch.Tensor:
         lat = t[:n_lat].reshape(-1, d)
@@ -466,7 +467,14 @@ def _optimize(
             p = RBFParams(th[0], th[1 : 1 + d], th[1 + d])
             X = latents(t)
             Z = t[n_lat : n_lat + n_z].reshape(-1, d)
-            obj, jit = sparse_objective(X, Z, p, Yt, cfg.latent_prior, cfg.jitter)
+            try:
+                obj, jit = sparse_objective(X, Z, p, Yt, cfg.latent_prior, cfg.jitter)
+            except CholeskyError:
+                if not evaluated[0]:
+                    raise
+                # a trial point of the line search where the kernel overflowed (a lengthscale
+                # step too long): worse than any point, so the search steps back from it
+                return math.inf, np.zeros_like(v)
             if smoothness > 0:
                 obj = obj + temporal_prior_value(X, links, smoothness)
             (grad,) = torch.autograd.grad(obj, t)
@@ -475,6 +483,7 @@ def _optimize(
             raise MotionManifoldError(
                 "GPLVM objective became non-finite (diverged); try a larger noise floor"
             )
+        evaluated[0] = True
         jitter_seen[0] = max(jitter_seen[0], jit)
         return value, grad.detach().cpu().numpy().astype(np.float64)
 

@@ -136,3 +136,47 @@ def trained_run(manifold: Manifold, tmp_path_factory: pytest.TempPathFactory) ->
 @pytest.fixture(scope="session")
 def trained(trained_run: Path) -> TrainedDynamics:
     return load_trained(trained_run)
+
+
+def _subject16_dir() -> Path:
+    env = os.environ.get("MOTIONMANIFOLD_DATA16")
+    return Path(env) if env else _real_data_dir().parent / "16"
+
+
+# straight walks at two speeds, a 90-degree turn to each side and a veer (CMU subject 16)
+TURNING_TRIALS = ("16_16", "16_21", "16_17", "16_19", "16_11")
+
+
+def _subject16_run(factory: pytest.TempPathFactory, name: str, trials: tuple[str, ...]) -> Path:
+    """A run folder with a quick manifold of these subject-16 trials and a tiny DYN of the
+    tracking recipe."""
+    from motionmanifold.mocap.amc import read_amc
+
+    d = _subject16_dir()
+    if not (d / "16.asf").is_file():
+        pytest.fail(f"CMU subject 16 not found at {d}; set MOTIONMANIFOLD_DATA16 to its folder")
+    asf = read_asf(d / "16.asf")
+    motions = sorted(
+        (read_amc(d / f"{t}.amc", asf).resample(60.0) for t in trials),
+        key=lambda m: (m.mean_forward_speed(), m.name),
+    )
+    frames = PoseFrames.from_dataset(MocapDataset(d, tuple(motions), {}))
+    model = fit_gplvm(frames.Y, GPLVMConfig(max_iters=20, warm_start_iters=30), segments=frames.bounds)
+    run = factory.mktemp(name)
+    save_manifold(Manifold(model, frames), run / "manifold.npz")
+    quick = TrackingConfig(warmup=2, horizon=6, settle=3, samples_per_epoch=64)
+    train = recipe_config("tracking", epochs=2, batch_size=32, tracking=quick)
+    train_run(TrainOptions(run=run, network=TINY, train=train))
+    return run
+
+
+@pytest.fixture(scope="session")
+def turning_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Five subject-16 trials that walk straight, turn and veer: heading control's mechanics."""
+    return _subject16_run(tmp_path_factory, "turning", TURNING_TRIALS)
+
+
+@pytest.fixture(scope="session")
+def stopping_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A straight walk, a slow walk that stops (16_33) and a turn: the stop command's mechanics."""
+    return _subject16_run(tmp_path_factory, "stopping", ("16_16", "16_33", "16_17"))

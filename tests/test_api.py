@@ -332,3 +332,47 @@ def test_commands_for_some_characters_leave_the_others_alone(run: mm.Run) -> Non
         crowd.set_speed([1.0, 1.1], characters=[0])
     with pytest.raises(mm.MotionManifoldError, match="distinct characters"):
         crowd.set_target("07_04", characters=5)
+
+
+def test_set_turn_and_set_heading_steer_towards_a_goal(turning_run: Path) -> None:
+    run = mm.load(turning_run)
+    crowd = run.controller(starts=["16_16@0.3", "16_21@0.3"], headings=[0.0, 1.0])
+    crowd.set_turn(90, speed=1.2)
+    goal = crowd.driver.goal
+    assert goal == pytest.approx([np.pi / 2, 1.0 + np.pi / 2])
+    assert crowd.commands() == ["speed=1.2,turn=90"] * 2
+    crowd.set_heading([-45, None], characters=[0, 1])
+    assert crowd.driver.goal[0] == pytest.approx(-np.pi / 4) and np.isnan(crowd.driver.goal[1])
+    # no speed given: the speed commanded before (1.2) stays
+    assert crowd.commanded()[0] == pytest.approx(1.2)
+    frames = frames_of(crowd, 30)
+    assert all(np.isfinite(f.root).all() for f in frames)
+    # the frame's heading is the driver's (one integral of the decoded yaw rate)
+    assert frames[-1].heading[0] == pytest.approx(crowd.driver.heading[0], abs=1e-6)
+    for bad, words in [
+        (lambda: crowd.set_turn("left"), "not an angle in degrees"),
+        (lambda: crowd.set_turn(720), "at most one full turn"),
+        (lambda: crowd.set_heading(10, speed=-1), "not a positive speed"),
+        (lambda: crowd.set_heading(10, speed=99), "outside the trials' speeds"),
+        (lambda: crowd.set_turn([1, 2, 3]), "3 values for 2 characters"),
+    ]:
+        with pytest.raises(mm.MotionManifoldError, match=words):
+            bad()
+
+
+def test_heading_control_is_refused_where_no_trial_turns(run: mm.Run) -> None:
+    crowd = run.controller(starts=["07_04@0.3"])
+    with pytest.raises(mm.MotionManifoldError, match="no training trial turns"):
+        crowd.set_turn(90)
+
+
+def test_stop_comes_to_a_stand_and_is_refused_without_stopping_trials(
+    stopping_run: Path, turning_run: Path
+) -> None:
+    crowd = mm.load(stopping_run).controller(starts=["16_16@0.3", "16_16@0.5"])
+    crowd.stop(characters=1)
+    assert crowd.commands() == ["", "stop"] and crowd.commanded()[1] == 0.0
+    frames = frames_of(crowd, 20)
+    assert all(np.isfinite(f.root).all() for f in frames)
+    with pytest.raises(mm.MotionManifoldError, match="no training trial stops"):
+        mm.load(turning_run).controller(starts=["16_16@0.3"]).stop()

@@ -26,7 +26,16 @@ import torch
 from numpy.typing import NDArray
 
 from .control.context import SynthesisContext
-from .control.driver import Command, Driver, PointCommand, SpeedCommand, TrackCommand
+from .control.driver import (
+    Command,
+    Driver,
+    HeadingCommand,
+    PointCommand,
+    SpeedCommand,
+    StopCommand,
+    TrackCommand,
+)
+from .control.heading import HeadingTarget
 from .control.schedule import Start, parse_start
 from .control.speed import SpeedConfig, SpeedTarget
 from .devices import check_device
@@ -239,6 +248,8 @@ class Crowd:
         self._run = run
         self._options = (default, speed, precision, compile)  # what add() starts characters with
         history = torch.stack([ctx.history(s) for s in starts])
+        B = len(starts)
+        self._heading = np.zeros(B) if headings is None else _placement(headings, B, 1, "headings")[:, 0]
         self.driver = Driver(
             ctx,
             history,
@@ -247,11 +258,10 @@ class Crowd:
             compile=compile,
             default=default,
             start_tracks=[None if s.trial is None else ctx.track_index(s.trial) for s in starts],
+            headings=self._heading.tolist(),
         )
-        B = self.driver.batch
         self._fps = run.fps
         self._xz = np.zeros((B, 2)) if positions is None else _placement(positions, B, 2, "positions")
-        self._heading = np.zeros(B) if headings is None else _placement(headings, B, 1, "headings")[:, 0]
         self._started = False
         self.frame = self._frame(self.driver.controller.x, self.driver.controller.pose)
         self._started = True
@@ -301,6 +311,62 @@ class Crowd:
                 start = float(np.clip(walked[b], lo, hi)) if np.isfinite(walked[b]) else speed
             target = SpeedTarget(start, speed, ramp) if ramp else SpeedTarget.hold(speed)
             commands[b] = SpeedCommand(target, target.spec)
+        self._apply(commands)
+
+    def set_heading(
+        self,
+        headings: float | Sequence[float | None] | None,
+        speed: float | None = None,
+        characters: int | Sequence[int] | None = None,
+    ) -> None:
+        """Walk towards these absolute headings (degrees; 0 is +z, positive turns left, i.e.
+        counter-clockwise seen from above; None: default control), turning as the data's turning
+        trials turn, at ``speed`` m/s (None: the speed commanded now, or else the speed walked
+        now). Needs training trials that turn (CMU subject 16); ``characters`` as for
+        :meth:`set_speed`."""
+        self._steer(headings, speed, characters, "set_heading")
+
+    def set_turn(
+        self,
+        degrees: float | Sequence[float | None] | None,
+        speed: float | None = None,
+        characters: int | Sequence[int] | None = None,
+    ) -> None:
+        """Turn by these angles (degrees, positive = left, at most 360) from the current heading,
+        then walk straight on; ``speed`` and ``characters`` as for :meth:`set_heading`."""
+        self._steer(degrees, speed, characters, "set_turn")
+
+    def _steer(
+        self, angles: object, speed: float | None, characters: int | Sequence[int] | None, what: str
+    ) -> None:
+        if speed is not None:
+            if not (_is_real(speed) and math.isfinite(speed) and speed > 0):
+                raise MotionManifoldError(f"{what}: speed {speed!r} is not a positive speed in m/s")
+            self._run.ctx.speeds.check(float(speed), what, self.driver.speed.extrapolate)
+        commands: dict[int, Command] = {}
+        for b, a in self._values(angles, what, characters).items():
+            if a is None:
+                commands[b] = None
+                continue
+            if not (_is_real(a) and math.isfinite(a)):  # type: ignore[arg-type]
+                raise MotionManifoldError(f"{what}: {a!r} is not an angle in degrees")
+            v = float(speed) if speed is not None else self.driver.commanded_speed(b)
+            held = SpeedTarget.hold(v) if math.isfinite(v) else None
+            try:
+                if what == "set_turn":
+                    target = HeadingTarget(held, turn=float(a))  # type: ignore[arg-type]
+                else:
+                    target = HeadingTarget(held, heading=float(a))  # type: ignore[arg-type]
+            except MotionManifoldError as e:
+                raise MotionManifoldError(f"{what}: {e}") from None
+            commands[b] = HeadingCommand(target, target.spec)
+        self._apply(commands)
+
+    def stop(self, characters: int | Sequence[int] | None = None) -> None:
+        """Come to a stop as the data's stopping trials do (the one nearest each character's
+        speed), then stand; a later command walks on. Needs stopping trials (CMU subject 16);
+        ``characters`` as for :meth:`set_speed`."""
+        commands: dict[int, Command] = {b: StopCommand() for b in self._values(None, "stop", characters)}
         self._apply(commands)
 
     def set_target(

@@ -372,7 +372,10 @@ def synthesize(
         typer.Option(
             help="FRAME:TARGET[+COUNT], e.g. 100:07_12+20 or 300:07_12 (held to the next segment or the "
             "end); a target is a trial, a latent point, a motion file (.amc/.bvh), a speed (300:speed=1.4) "
-            "or a speed ramp (300:speed=1.0..1.8+240: over 240 frames, then held); repeatable."
+            "a speed ramp (300:speed=1.0..1.8+240: over 240 frames, then held), a turn "
+            "(300:speed=1.0,turn=90: 90 degrees left, negative right, then straight on) or a heading "
+            "(300:heading=-45: walk towards -45 degrees, 0 the start direction; needs turning trials, "
+            "e.g. CMU subject 16); repeatable."
         ),
     ] = None,
     variant: Annotated[str, typer.Option(help="Which trained DYN: full, no-attention or no-gplvm.")] = "full",
@@ -445,6 +448,11 @@ def synthesize(
             if math.isfinite(r.commanded_speed)
             else ""
         )
+        + (
+            f"; heading {r.heading:+.0f} deg over the last 0.5 s, commanded {r.commanded_heading:+.0f}"
+            if math.isfinite(r.commanded_heading)
+            else ""
+        )
     )
 
 
@@ -458,16 +466,24 @@ def figures(
     recipe: RecipeOpt = DEFAULT_RECIPE,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
 ) -> None:
-    """Fig. 3 (three syntheses: latent paths, knee height, pose strips) and Fig. 5 (a transition)."""
+    """Fig. 3 (three syntheses: latent paths, knee height, pose strips), Fig. 5 (a transition),
+    speed control, and on data with turning trials the turns and steering figures."""
     from .control.context import SynthesisContext
     from .control.figures import make_figures
+    from .control.styles import TURN, of_kind
+    from .control.synthesis import SynthesisConfig
     from .dynamics.run import dynamics_dir, load_trained
+    from .evaluation.turning import turn_figures
 
     _check_device(device)
     trained = load_trained(run, variant, device, recipe)
     out = output if output is not None else run / f"figures-{dynamics_dir(run, variant, recipe).name[9:]}"
-    for p in make_figures(SynthesisContext.for_trained(trained), out):
+    ctx = SynthesisContext.for_trained(trained)
+    for p in make_figures(ctx, out):
         typer.echo(f"wrote {p}")
+    if of_kind(ctx.styles, (TURN,)):  # data that turns (CMU subject 16): heading control too
+        for p in turn_figures(ctx, out, SynthesisConfig()):
+            typer.echo(f"wrote {p}")
 
 
 @app.command()

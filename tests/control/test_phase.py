@@ -53,3 +53,22 @@ def test_advance_wraps_to_the_next_phase(phases: GaitPhases) -> None:
     step = 1.0 / phases.periods[k]
     assert back <= hi - phases.periods[k] / 2
     assert circular_distance(phases.phase[back], phases.phase[hi - 1] + step) <= 2 * step
+
+
+def test_few_touchdowns_are_phased_from_both_feet() -> None:
+    from motionmanifold.control.phase import few_touchdowns_phase
+
+    # one right touch-down at 10, left ones at 30 and 70 (a missed right one at 50): half a stride
+    # from foot to foot, a whole one from the left to the left
+    phase, period = few_touchdowns_phase(np.array([10]), np.array([30, 70]), 100, 55.0)
+    assert (
+        phase[10] == pytest.approx(0.0)
+        and phase[30] == pytest.approx(0.5)
+        and phase[70] == pytest.approx(0.5)
+    )
+    assert phase[20] == pytest.approx(0.25) and period == pytest.approx(40.0)
+    # one event in all: the given period from it
+    phase, period = few_touchdowns_phase(np.array([5]), np.zeros(0, dtype=np.int64), 20, 10.0)
+    assert period == 10.0 and phase[5] == pytest.approx(0.0) and phase[10] == pytest.approx(0.5)
+    phase, _ = few_touchdowns_phase(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), 4, 8.0)
+    assert phase.tolist() == pytest.approx([0.0, 0.125, 0.25, 0.375])

@@ -148,3 +148,28 @@ def test_bad_runs_are_one_line_errors(trained_run: Path, tmp_path: Path) -> None
     assert r.returncode == 2 and "unfinished" in r.stderr and "--resume" in r.stderr
     r = cli("synthesize", str(tmp_path / "nothing"), "--start", "07_04", "-o", str(tmp_path / "z.bvh"))
     assert r.returncode == 2 and "manifold.npz" in r.stderr
+
+
+def test_synthesize_and_figures_under_heading_commands(turning_run: Path, tmp_path: Path) -> None:
+    bvh, js = tmp_path / "turn.bvh", tmp_path / "turn.json"
+    r = cli(
+        "synthesize", str(turning_run), "--start", "16_16@0.3", "--frames", "200",
+        "--control", "30:speed=1.2,turn=90", "--control", "150:heading=-45",
+        "-o", str(bvh), "--json", str(js),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert re.search(r"heading [+-]\d+ deg over the last 0.5 s, commanded -45", r.stdout), r.stdout
+    record = json.loads(js.read_text())
+    goals = record["heading_command"]
+    assert goals[10] is None and goals[40] == pytest.approx(np.pi / 2, abs=0.6)  # + the heading at frame 30
+    assert goals[-1] == pytest.approx(-np.pi / 4)
+    assert record["control"][40] == "speed=1.2,turn=90"
+    for bad, words in [("30:turn=sideways", "not a number of degrees"), ("30:speed=9,turn=90", "outside")]:
+        r = cli("synthesize", str(turning_run), "--start", "16_16@0.3", "--frames", "60",
+                "--control", bad, "-o", str(bvh))  # fmt: skip
+        assert r.returncode != 0 and words in r.stderr and "Traceback" not in r.stderr
+    out = tmp_path / "figs"
+    r = cli("figures", str(turning_run), "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    for name in ("turn_paths.png", "steering.png"):
+        assert (out / name).is_file() and Image.open(out / name).size[0] > 300

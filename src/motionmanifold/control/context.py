@@ -21,6 +21,7 @@ from ..errors import MotionManifoldError
 from .phase import GaitPhases
 from .schedule import Start, start_row
 from .speed import SpeedMap
+from .styles import TrialStyle, speed_trials, trial_styles
 from .targets import FileTarget
 
 Array = NDArray[np.float64]
@@ -53,10 +54,33 @@ class SynthesisContext:
         self.tracks = TrackTable.build(latent.frames.bounds, self.n, self.device)
 
     @cached_property
+    def styles(self) -> tuple[TrialStyle, ...]:
+        """What each training trial does: walks straight, veers, turns or stops (see .styles)."""
+        return trial_styles(self.latent.frames)
+
+    @cached_property
     def speeds(self) -> SpeedMap:
-        """The training trials' speeds, for speed control (which blends their tracks, not those of
-        added target files): each trial's mean forward root velocity, what the governor measures."""
-        return SpeedMap.of(self.latent.frames.speeds)
+        """The straight training trials' speeds, for speed control (which blends their tracks, not
+        those of turning or stopping trials or of added target files): each trial's mean forward
+        root velocity, what the governor measures. With fewer than two straight trials of
+        different speeds, every training trial's."""
+        f = self.latent.frames
+        chosen = speed_trials(self.styles, f.speeds)
+        return SpeedMap.of([f.speeds[k] for k in chosen], chosen)
+
+    @cached_property
+    def turns(self) -> TrackTable:
+        """The rows a heading command's turn may align to: of a veer or a turn, its turning span
+        only (a window ending before the turn would walk straight on); of other trials, their
+        track's rows."""
+        allowed = self.tracks.allowed.clone()
+        for k, s in enumerate(self.styles):
+            if s.side:
+                lo, hi = s.rows
+                keep = torch.zeros_like(allowed[k])
+                keep[lo : hi - 1] = True
+                allowed[k] &= keep
+        return TrackTable(allowed, self.tracks.history, self.tracks.trial_of)
 
     def track_index(self, name: str) -> int:
         if name not in self.track_names:
@@ -82,6 +106,7 @@ class SynthesisContext:
             np.concatenate([self.phases.phase, phase]), bounds, np.append(self.phases.periods, target.period)
         )
         self.tracks = TrackTable.build(bounds, self.n, self.device)
+        self.__dict__.pop("turns", None)  # made again, over the new rows, on next use
         self.track_names.append(target.name)
 
     @classmethod

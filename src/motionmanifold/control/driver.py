@@ -9,6 +9,8 @@ states of the :class:`Controller`'s next step.
 - A speed (:mod:`.speed`) blends the windows of the two training trials that bracket the
   governor's blend speed, each aligned to its row nearest the character's state (the tracking
   recipe's rule, under either recipe).
+- A heading (:mod:`.heading`) turns with the turning rows of a trial that turns to that side, then
+  walks straight at the commanded speed (the speed blend) once the heading is reached.
 - None is default control, the character's own n latest states (Algorithm 1 line 4); with
   ``default="hold"`` it is instead the last trial followed (at first the start trial) or the last
   speed commanded, held: a point command leaves what is held as it was.
@@ -20,18 +22,21 @@ drives it one command at a time.
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
 
 from ..errors import MotionManifoldError
-from ..features.pose import FORWARD
+from ..features.pose import FORWARD, YAW_RATE
 from .context import SynthesisContext
 from .controller import ControlContext, Controller, Frame
+from .heading import HeadingConfig, HeadingTarget, steer, wrap
 from .speed import SpeedConfig, SpeedGovernor, SpeedTarget, WalkedSpeed
+from .styles import STOP, STRAIGHT, TURN, VEER, nearest_in_speed, of_kind
 
 Array = NDArray[np.float64]
 
@@ -54,7 +59,20 @@ class SpeedCommand:
     label: str
 
 
-Command = TrackCommand | PointCommand | SpeedCommand | None
+@dataclass(frozen=True)
+class HeadingCommand:
+    target: HeadingTarget
+    label: str
+
+
+@dataclass(frozen=True)
+class StopCommand:
+    """Come to a stop as the stopping trial nearest the character's speed does, and stand."""
+
+    label: str = field(default="stop", compare=False)
+
+
+Command = TrackCommand | PointCommand | SpeedCommand | HeadingCommand | StopCommand | None
 
 
 class Driver:
@@ -69,10 +87,14 @@ class Driver:
         compile: bool = False,
         default: str = "own",
         start_tracks: Sequence[int | None] | None = None,
+        heading: HeadingConfig | None = None,
+        headings: Sequence[float] | None = None,
     ) -> None:
         """``history`` (B, n, d): each character's n latest latent states. ``default``: what None
         means, "own" or "hold" (see the module); ``start_tracks`` (B,): the track each character
-        starts in (None for a latent-point start), what "hold" holds before any command."""
+        starts in (None for a latent-point start), what "hold" holds before any command;
+        ``headings`` (B,): the characters' start headings (radians, default 0), what absolute
+        heading commands are measured against."""
         if not 0.0 <= track_gain <= 1.0:
             raise MotionManifoldError(f"track gain must be in [0, 1], got {track_gain}")
         if default not in ("own", "hold"):
@@ -91,17 +113,28 @@ class Driver:
         self._forward = (float(stats.mean[FORWARD]), float(stats.std[FORWARD]))
         self._governor: SpeedGovernor | None = None
         self.walked = WalkedSpeed(B, max(1, round(self.speed.window * ctx.latent.frames.fps)))
+        self.heading_cfg = HeadingConfig() if heading is None else heading
+        self._yaw = (float(stats.mean[YAW_RATE]), float(stats.std[YAW_RATE]))
+        self.heading = np.zeros(B) if headings is None else np.asarray(headings, dtype=np.float64).copy()
+        if self.heading.shape != (B,):
+            raise MotionManifoldError(f"headings must be one per character ({B}), got {self.heading.shape}")
+        self.yaw_rate = np.zeros(B)  # each character's yaw rate (rad/s), smoothed (HeadingConfig.smooth)
+        self.goal = np.full(B, np.nan)  # the goal heading of a heading command (radians), NaN: none
+        self.turning = np.full(B, -1, dtype=np.int64)  # the trial it turns (or stops) with, -1: none
+        self._turn_row = np.full(B, -1, dtype=np.int64)  # the last row of its turn window, -1: none yet
+        self._stall = np.zeros(B, dtype=np.int64)  # steps that row has not moved on
+        self._cruise = np.full(B, np.nan)  # a heading command's speed when it commands none
         # the governor's blend speed at the last step (NaN for characters not under a speed command)
         self.blend_speed = np.full(B, np.nan)
         self.default = default
         self._held: list[Command] = [None] * B  # what None stands for under "hold"
         for b, t in enumerate(start_tracks or ()):
             if t is not None:
-                self._held[b] = self._hold_of(TrackCommand(t, ""))
+                self._held[b] = self._hold_of(TrackCommand(t, ""), b)
         if default == "hold":
             for b in range(B):
                 self.command(b, None)
-        self._observe(self.controller.pose)
+        self._observe(self.controller.pose, first=True)
 
     @property
     def batch(self) -> int:
@@ -127,6 +160,9 @@ class Driver:
         out._held = [self._held[i] for i in idx]
         out._since, out._rows = self._since[idx].copy(), self._rows[idx].copy()
         out._track_before, out.blend_speed = self._track_before[idx].copy(), self.blend_speed[idx].copy()
+        out.heading, out.yaw_rate = self.heading[idx].copy(), self.yaw_rate[idx].copy()
+        for name in ("goal", "turning", "_cruise", "_turn_row", "_stall"):
+            setattr(out, name, getattr(self, name)[idx].copy())
         where = {int(b): i for i, b in enumerate(idx)}
         out._points = {where[b]: pk for b, pk in self._points.items() if b in where}
         out.walked = self.walked.take(idx)
@@ -137,7 +173,8 @@ class Driver:
         """Append ``other``'s characters (their commands and state) to this batch."""
         if other.ctx is not self.ctx:
             raise MotionManifoldError("extend: the drivers control different runs")
-        if (other.speed, other.default, other.track_gain) != (self.speed, self.default, self.track_gain):
+        mine = (self.speed, self.default, self.track_gain, self.heading_cfg)
+        if (other.speed, other.default, other.track_gain, other.heading_cfg) != mine:
             raise MotionManifoldError("extend: the drivers have different speed, default or track settings")
         B = self.batch
         if self._governor is not None or other._governor is not None:
@@ -149,6 +186,8 @@ class Driver:
         self._rows = np.concatenate([self._rows, other._rows])
         self._track_before = np.concatenate([self._track_before, other._track_before])
         self.blend_speed = np.concatenate([self.blend_speed, other.blend_speed])
+        for name in ("heading", "yaw_rate", "goal", "turning", "_cruise", "_turn_row", "_stall"):
+            setattr(self, name, np.concatenate([getattr(self, name), getattr(other, name)]))
         self._points.update({B + b: pk for b, pk in other._points.items()})
         self.walked.extend(other.walked)
 
@@ -159,7 +198,14 @@ class Driver:
     def commanded_speed(self, b: int) -> float:
         """Character b's commanded speed now (m/s), NaN if it is not under a speed command."""
         cmd = self.commands[b]
-        return cmd.target.at(int(self._since[b])) if isinstance(cmd, SpeedCommand) else float("nan")
+        if isinstance(cmd, SpeedCommand):
+            return cmd.target.at(int(self._since[b]))
+        if isinstance(cmd, HeadingCommand):
+            speed = cmd.target.speed
+            return float(self._cruise[b]) if speed is None else speed.at(int(self._since[b]))
+        if isinstance(cmd, StopCommand):
+            return 0.0
+        return float("nan")
 
     def commanded_speeds(self) -> Array:
         """(B,) every character's commanded speed now, NaN where it is not under a speed command."""
@@ -172,9 +218,17 @@ class Driver:
             raise MotionManifoldError(f"no character {b} (the batch has {self.batch})")
         if cmd is None and self.default == "hold":
             cmd = self._held[b]
+        kept = self._keeping_heading(cmd, b)
+        if kept is not cmd and kept is self.commands[b]:
+            return  # the speed it already walks at, keeping a heading (or turning): it carries on
+        cmd = kept
         old = self.commands[b]
-        # an equal command continues the current one, but a ramp given again starts again
-        if cmd == old and not (isinstance(cmd, SpeedCommand) and cmd.target.ramp):
+        # an equal command continues the current one, but a ramp or a turn given again starts again
+        again = isinstance(cmd, SpeedCommand) and cmd.target.ramp
+        again |= isinstance(cmd, HeadingCommand) and (
+            cmd.target.turn is not None or (cmd.target.speed is not None and cmd.target.speed.ramp > 0)
+        )
+        if cmd == old and not again:
             return
         if isinstance(cmd, TrackCommand) and not 0 <= cmd.track < len(self.ctx.track_names):
             raise MotionManifoldError(f"no control track {cmd.track}")
@@ -182,23 +236,87 @@ class Driver:
             raise MotionManifoldError(
                 f"a latent point needs {self.ctx.latent.dim} values, got {len(cmd.point)}"
             )
-        if isinstance(cmd, SpeedCommand):
-            for v in {cmd.target.start, cmd.target.end}:
-                self.ctx.speeds.check(v, cmd.label, self.speed.extrapolate)
-            if not isinstance(old, SpeedCommand):
-                self.governor.reset(np.asarray([b]))
-        if isinstance(cmd, TrackCommand | SpeedCommand):
-            self._held[b] = self._hold_of(cmd)
+        speed = cmd.target if isinstance(cmd, SpeedCommand) else None
+        if isinstance(cmd, StopCommand) and not of_kind(self.ctx.styles, (STOP,)):
+            raise MotionManifoldError(
+                f"{cmd.label}: no training trial stops, so there is no stop to follow "
+                "(e.g. CMU subject 16 has four)"
+            )
+        if isinstance(cmd, HeadingCommand):
+            speed = cmd.target.speed
+            self._check_turns(cmd)
+        if speed is not None:
+            for v in {speed.start, speed.end}:
+                self.ctx.speeds.check(v, cmd.label if cmd else "", self.speed.extrapolate)
+        if isinstance(cmd, SpeedCommand | HeadingCommand) and not isinstance(
+            old, SpeedCommand | HeadingCommand
+        ):
+            self.governor.reset(np.asarray([b]))
+        if isinstance(cmd, HeadingCommand):
+            if speed is None:  # the speed walked now, within the range speed control can hold
+                walked = float(self.walked.mean()[b])
+                lo, hi = self.ctx.speeds.low, self.ctx.speeds.high
+                self._cruise[b] = min(max(walked if np.isfinite(walked) else lo, lo), hi)
+            self.goal[b] = cmd.target.goal(float(self.heading[b]))
+        else:
+            self.goal[b] = np.nan
+        self.turning[b] = -1
+        self._turn_row[b] = -1
+        if isinstance(cmd, TrackCommand | SpeedCommand | HeadingCommand | StopCommand):
+            self._held[b] = self._hold_of(cmd, b)
         self.commands[b] = cmd
         self._since[b] = 0
         self._points.pop(b, None)
 
-    def _hold_of(self, cmd: TrackCommand | SpeedCommand) -> Command:
-        """What "hold" keeps after ``cmd``: its track, or its (final) speed."""
+    def _check_turns(self, cmd: HeadingCommand) -> None:
+        """Refuse a heading command when no training trial turns at all (subject 07)."""
+        if not of_kind(self.ctx.styles, (TURN, VEER)):
+            raise MotionManifoldError(
+                f"{cmd.label}: no training trial turns or veers, so there is no turn to follow "
+                "(heading control needs turning trials, e.g. CMU subject 16)"
+            )
+
+    def _keeps_heading(self) -> bool:
+        return self.heading_cfg.keep and bool(of_kind(self.ctx.styles, (TURN, VEER)))
+
+    def _keeping_heading(self, cmd: Command, b: int) -> Command:
+        """With HeadingConfig.keep, on data with turning trials, a speed command as a heading
+        command: that speed towards the heading the character has when it starts (a plain speed
+        blend drifts off its direction: on subject 16 by 160-540 degrees a minute at a walk)."""
+        if not (isinstance(cmd, SpeedCommand) and self._keeps_heading()):
+            return cmd
+        here = round(math.degrees(float(wrap(np.asarray(self.heading[b])))), 6)
+        if isinstance(self.commands[b], HeadingCommand) and self._same_speed(cmd, self.commands[b]):
+            return self.commands[b]  # the same speed again: it keeps the heading it keeps
+        return HeadingCommand(HeadingTarget(cmd.target, heading=here), cmd.label)
+
+    @staticmethod
+    def _same_speed(cmd: SpeedCommand, now: Command) -> bool:
+        return isinstance(now, HeadingCommand) and now.target.speed == cmd.target and not cmd.target.ramp
+
+    def _hold_of(self, cmd: TrackCommand | SpeedCommand | HeadingCommand | StopCommand, b: int) -> Command:
+        """What "hold" keeps after ``cmd``: its track, its (final) speed, or its speed and its goal
+        heading (absolute). With HeadingConfig.keep, on data with turning trials, a straight trial
+        is held as its speed and the heading the character has then (see _keeping_heading)."""
         if isinstance(cmd, TrackCommand):
+            style = self.ctx.styles[cmd.track] if cmd.track < len(self.ctx.styles) else None
+            if style is not None and style.kind == STRAIGHT and self._keeps_heading():
+                lo, hi = self.ctx.speeds.low, self.ctx.speeds.high
+                held = SpeedTarget.hold(min(max(style.speed, lo), hi))
+                here = round(math.degrees(float(wrap(np.asarray(self.heading[b])))), 6)
+                target = HeadingTarget(held, heading=here)
+                return HeadingCommand(target, f"hold {self.ctx.track_names[cmd.track]}")
             return TrackCommand(cmd.track, f"hold {self.ctx.track_names[cmd.track]}")
-        end = SpeedTarget.hold(cmd.target.end)
-        return SpeedCommand(end, f"hold {end.spec}")
+        if isinstance(cmd, StopCommand):
+            return StopCommand("hold stop")
+        if isinstance(cmd, SpeedCommand):
+            end = SpeedTarget.hold(cmd.target.end)
+            return SpeedCommand(end, f"hold {end.spec}")
+        v = cmd.target.speed
+        speed = None if v is None else SpeedTarget.hold(v.end)
+        goal = round(math.degrees(float(wrap(np.asarray(self.goal[b])))), 6)
+        target = HeadingTarget(speed, heading=goal)
+        return HeadingCommand(target, f"hold {target.spec}")
 
     def label(self, b: int) -> str:
         """What character b follows now ("" for default control)."""
@@ -211,20 +329,26 @@ class Driver:
         kinds = [type(c) for c in self.commands]
         on_track = [b for b, k in enumerate(kinds) if k is TrackCommand]
         on_point = [b for b, k in enumerate(kinds) if k is PointCommand]
-        on_speed = [b for b, k in enumerate(kinds) if k is SpeedCommand]
+        on_turn, on_cruise = self._steer([b for b, k in enumerate(kinds) if k is HeadingCommand])
+        on_turn += self._stops([b for b, k in enumerate(kinds) if k is StopCommand])
+        on_speed = [b for b, k in enumerate(kinds) if k is SpeedCommand] + on_cruise
         target: ControlContext | None = None
         mask: torch.Tensor | None = None
         pull: tuple[torch.Tensor, torch.Tensor] | None = None
-        self.blend_speed[[b for b, k in enumerate(kinds) if k is not SpeedCommand]] = np.nan
+        self.blend_speed[np.setdiff1d(np.arange(B), on_speed)] = np.nan
         track = np.full(B, -1, dtype=np.int64)
         for b in on_track:
             track[b] = self._track_of(b)
-        if on_track or on_point or on_speed:
+        if on_track or on_point or on_speed or on_turn:
             idx = np.zeros((B, n), dtype=np.int64)
             if on_track:
                 self._rows[on_track] = self._track_rows(x, on_track, track)
                 rows = torch.as_tensor(self._rows[on_track], device=ctx.device)
                 idx[on_track] = ctx.tracks.history[rows].cpu().numpy()
+            if on_turn:
+                turn_rows = self._turn_rows(x, on_turn)
+                self._rows[on_turn] = turn_rows
+                idx[on_turn] = ctx.tracks.history[torch.as_tensor(turn_rows, device=ctx.device)].cpu().numpy()
             it = torch.as_tensor(idx, device=ctx.device)
             states, projected = ctx.track_X[it], ctx.projected[it]
             for b in on_point:
@@ -232,8 +356,9 @@ class Driver:
                 states[b], projected[b] = pk.states, pk.projected
             speed_pull = bool(on_speed) and self.speed.pull > 0
             track_pull = bool(on_track) and self.track_gain > 0
+            turn_pull = bool(on_turn) and self.heading_cfg.pull > 0
             gains = np.zeros(B)
-            goals = torch.zeros_like(x) if speed_pull or track_pull else x
+            goals = torch.zeros_like(x) if speed_pull or track_pull or turn_pull else x
             if on_speed:
                 c = np.asarray(on_speed, dtype=np.int64)
                 sc, next_states = self._speed_states(x, c)
@@ -244,11 +369,24 @@ class Driver:
             if track_pull:
                 gains[on_track] = self.track_gain
                 goals[on_track] = self._track_goals(track)[on_track]
-            if speed_pull or track_pull:
+            if turn_pull:
+                # the successor of each turn window's last row (it has one: see _turn_rows)
+                nxt = torch.as_tensor(self._rows[on_turn] + 1, device=ctx.device)
+                gains[on_turn] = self.heading_cfg.pull
+                goals[torch.as_tensor(on_turn, device=ctx.device)] = ctx.track_X[nxt]
+                # a stop that has reached its trial's end stands: its state is held at the last frame
+                ends = np.asarray(ctx.phases.bounds)[self.turning[on_turn] + 1] - 2
+                standing = [
+                    b
+                    for b, r, e in zip(on_turn, self._rows[on_turn], ends, strict=True)
+                    if isinstance(self.commands[b], StopCommand) and r >= e
+                ]
+                gains[standing] = 1.0
+            if speed_pull or track_pull or turn_pull:
                 pull = (goals, torch.as_tensor(gains, device=ctx.device))
-            if len(on_track) + len(on_point) + len(on_speed) < B:
+            if len(on_track) + len(on_point) + len(on_speed) + len(on_turn) < B:
                 on = np.zeros(B, dtype=bool)
-                on[on_track + on_point + on_speed] = True
+                on[on_track + on_point + on_speed + on_turn] = True
                 mask = torch.as_tensor(on, device=ctx.device)
         frame = self.controller.step(target, mask, pull)
         self._observe(frame.pose)
@@ -261,9 +399,96 @@ class Driver:
         assert isinstance(cmd, TrackCommand)
         return cmd.track
 
-    def _observe(self, pose: torch.Tensor) -> None:
+    def _observe(self, pose: torch.Tensor, first: bool = False) -> None:
+        """The walked speed, heading and yaw rate after a frame (``first``: the start frame, whose
+        yaw rate decoding does not integrate)."""
+        scalars = pose[:, [FORWARD, YAW_RATE]].double().cpu().numpy()
         mean, std = self._forward
-        self.walked.observe(pose[:, FORWARD].double().cpu().numpy() * std + mean)
+        self.walked.observe(scalars[:, 0] * std + mean)
+        mean, std = self._yaw
+        yaw = scalars[:, 1] * std + mean
+        fps = self.ctx.latent.frames.fps
+        if first:
+            self.yaw_rate = yaw.copy()
+            return
+        self.heading += yaw / fps
+        alpha = min(1.0, 1.0 / (self.heading_cfg.smooth * fps))
+        self.yaw_rate += alpha * (yaw - self.yaw_rate)
+
+    def heading_error(self) -> Array:
+        """(B,) goal minus heading (radians, wrapped), NaN where there is no heading command."""
+        return np.where(np.isfinite(self.goal), wrap(np.nan_to_num(self.goal) - self.heading), np.nan)
+
+    def _steer(self, chars: list[int]) -> tuple[list[int], list[int]]:
+        """Split the characters under a heading command into those that turn this step (with the
+        trial in ``self.turning``) and those that walk straight, starting and ending turns."""
+        if not chars:
+            return [], []
+        c = np.asarray(chars, dtype=np.int64)
+        error = self.heading_error()[c]
+        styles = self.ctx.styles
+        side = np.asarray([styles[t].side if t >= 0 else 0 for t in self.turning[c]], dtype=np.int64)
+        start, done = steer(error, self.turning[c], side, self.yaw_rate[c], self.heading_cfg)
+        # a turn whose window has reached its trial's end is over, whatever the error
+        bounds = self.ctx.phases.bounds
+        trial_end = np.asarray([bounds[t + 1] - 2 if t >= 0 else 0 for t in self.turning[c]])
+        done |= (self.turning[c] >= 0) & (self._turn_row[c] >= trial_end)
+        self.turning[c[done]] = -1
+        self._turn_row[c[start | done]] = -1
+        sharp = math.radians(self.heading_cfg.sharp)
+        for i in np.flatnonzero(start):
+            b, e = int(c[i]), float(error[i])
+            side_b = 1 if e > 0 else -1
+            kinds = (TURN, VEER) if abs(e) >= sharp else (VEER, TURN)
+            candidates = of_kind(styles, (kinds[0],), side_b) or of_kind(styles, (kinds[1],), side_b)
+            if candidates:  # a side no trial turns to: walk straight on (the error stays)
+                self.turning[b] = nearest_in_speed(styles, candidates, self.commanded_speed(b))
+        on = self.turning[c] >= 0
+        return [int(b) for b in c[on]], [int(b) for b in c[~on]]
+
+    def _stops(self, chars: list[int]) -> list[int]:
+        """Characters under a stop command, each given (once) the stopping trial nearest its
+        walked speed, whose stopping rows it follows like a turn's (see _turn_rows)."""
+        styles = self.ctx.styles
+        walked = self.walked.mean()
+        for b in chars:
+            if self.turning[b] < 0:
+                v = float(walked[b]) if np.isfinite(walked[b]) else 1.0
+                self.turning[b] = nearest_in_speed(styles, of_kind(styles, (STOP,)), v)
+        return list(chars)
+
+    def _turn_rows(self, x: torch.Tensor, chars: list[int]) -> NDArray[np.int64]:
+        """The last row of each turning character's window. Entering a turn: the row nearest the
+        state among the turn's first rows (from ``HeadingConfig.enter`` s before the turning span
+        to a third into it). Then the nearest among the next ``ahead`` rows, never going back,
+        and one row on when it has not moved for ``stall`` steps: a window always ending at the
+        nearest row of the span would, from a straight walk, sit at the span's straightest end and
+        the character would freeze there."""
+        ctx, cfg = self.ctx, self.heading_cfg
+        fps = ctx.latent.frames.fps
+        c = torch.as_tensor(chars, device=ctx.device)
+        d2 = torch.cdist(x[c].detach().float(), ctx.track_X.float()).square().cpu().numpy()
+        bounds = ctx.phases.bounds
+        out = np.zeros(len(chars), dtype=np.int64)
+        for i, b in enumerate(chars):
+            k = int(self.turning[b])
+            lo, hi = ctx.styles[k].rows
+            first, last = bounds[k], bounds[k + 1] - 2  # rows with a successor in the trial
+            prev = int(self._turn_row[b])
+            if prev < 0:
+                a = max(first, lo - round(cfg.enter * fps))
+                z = max(a, min(last, lo + (hi - lo) // 3))
+            else:
+                a, z = prev, max(prev, min(last, prev + cfg.ahead))
+            r = a + int(np.argmin(d2[i, a : z + 1]))
+            if prev >= 0 and r <= prev:
+                self._stall[b] += 1
+                if self._stall[b] >= cfg.stall:
+                    r, self._stall[b] = min(prev + 1, last), 0
+            else:
+                self._stall[b] = 0
+            self._turn_row[b] = out[i] = r
+        return out
 
     def _point_context(self, b: int) -> ControlContext:
         if b not in self._points:
@@ -279,9 +504,7 @@ class Driver:
         """Control states of speed-commanded characters (the blend of the bracketing trials'
         windows) and the blend of the windows' next rows (what SpeedConfig.pull pulls to)."""
         ctx = self.ctx
-        command = np.asarray(
-            [self._speed_target(int(b)).at(int(self._since[b])) for b in chars], dtype=np.float64
-        )
+        command = np.asarray([self.commanded_speed(int(b)) for b in chars], dtype=np.float64)
         blend = self.governor.blend_speed(chars, command, self.walked.mean()[chars])
         self.blend_speed[chars] = blend
         slow, fast, w = ctx.speeds.bracket(blend)
@@ -311,11 +534,6 @@ class Driver:
                 projected = self.controller.net.embed_window(states)
             goal = torch.lerp(nxt[0], nxt[1], weight[:, :, 0])
         return ControlContext(states, projected), goal
-
-    def _speed_target(self, b: int) -> SpeedTarget:
-        cmd = self.commands[b]
-        assert isinstance(cmd, SpeedCommand)
-        return cmd.target
 
     def _track_rows(
         self, x: torch.Tensor, chars: Sequence[int], track: NDArray[np.int64]

@@ -39,8 +39,9 @@ class FigureOptions:
 
 
 def speed_picks(ctx: SynthesisContext) -> tuple[str, str, str]:
-    """The slowest, the middle and the fastest trial (the frames are in speed order)."""
-    names = ctx.latent.frames.names
+    """The slowest, the middle and the fastest of the trials speed control blends (on subject 07
+    every trial; where some turn or stop, the straight ones)."""
+    names = [ctx.latent.frames.names[k] for k in ctx.speeds.tracks]  # in speed order
     return names[0], names[len(names) // 2], names[-1]
 
 
@@ -119,7 +120,7 @@ def plot_speed_figure(ctx: SynthesisContext, path: Path, opts: FigureOptions = F
     """Commanded against achieved speed for a step and a ramp, from the slowest trial (and with
     ``opts.speed_gif`` the step animated, beside ``path`` as speed_change.gif)."""
     plans = speed_schedules(ctx, opts.speed_frames)
-    start = Start(trial=ctx.latent.frames.names[0], phase=opts.overview_phase)
+    start = Start(trial=speed_picks(ctx)[0], phase=opts.overview_phase)
     cfg = SynthesisConfig(frames=opts.speed_frames, reset_every=opts.reset_every)
     s = synthesize(ctx, [start] * len(plans), [p for _, p in plans], cfg)
     fps = ctx.latent.frames.fps

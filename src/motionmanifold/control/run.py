@@ -48,6 +48,10 @@ class SynthesisReport:
     # 10 s (or the whole synthesis if shorter), both m/s; NaN without one
     commanded_speed: float = float("nan")
     walked_speed: float = float("nan")
+    # under a heading target: the last frame's goal heading and the mean heading of the last 0.5 s
+    # (degrees, + left, 0 the start direction, the heading unwrapped along the way); NaN without one
+    commanded_heading: float = float("nan")
+    heading: float = float("nan")
 
 
 def synthesize_run(opts: SynthesizeOptions) -> SynthesisReport:
@@ -83,6 +87,13 @@ def synthesize_run(opts: SynthesizeOptions) -> SynthesisReport:
     if np.isfinite(commanded[-1]):
         tail = motion.slice(max(0, motion.n_frames - round(10 * motion.fps)), motion.n_frames)
         report = replace(report, commanded_speed=float(commanded[-1]), walked_speed=tail.mean_forward_speed())
+    goal = result.heading_command[0] if result.heading_command is not None else np.full(1, np.nan)
+    if np.isfinite(goal[-1]):
+        heading = np.unwrap(motion.headings())
+        tail = heading[-max(1, round(0.5 * motion.fps)) :].mean()
+        # the goal as the turn nearest to where the character faces (a goal is an angle mod 360)
+        g = float(goal[-1]) + 2 * np.pi * np.round((tail - float(goal[-1])) / (2 * np.pi))
+        report = replace(report, commanded_heading=float(np.degrees(g)), heading=float(np.degrees(tail)))
     if opts.json is not None:
         atomic_write_json(opts.json, record(opts, trained.folder, result, motion.root_positions, report))
     return report
@@ -139,6 +150,10 @@ def record(
         # the commanded speed of each frame under a speed target (m/s; null elsewhere)
         "speed_command": (
             None if result.speed_command is None else np.round(result.speed_command[0], 5).tolist()
+        ),
+        # the goal heading of each frame under a heading target (radians, + left; null elsewhere)
+        "heading_command": (
+            None if result.heading_command is None else np.round(result.heading_command[0], 6).tolist()
         ),
         "root_positions": np.round(root, 5).tolist(),
         "provenance": provenance(),

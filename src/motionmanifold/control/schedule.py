@@ -9,6 +9,10 @@
 - A speed target (see :mod:`.speed`): ``FRAME:speed=1.4`` holds 1.4 m/s (``+COUNT``: for COUNT
   frames, like any target); ``FRAME:speed=1.0..1.8+240`` ramps from 1.0 to 1.8 m/s over 240
   frames and then holds 1.8 until the next segment or the end (for a ramp, +COUNT is its length).
+- A heading target (see :mod:`.heading`): ``FRAME:speed=1.0,turn=90`` turns 90 degrees left
+  (negative: right) at 1.0 m/s and walks on straight; ``FRAME:heading=-45`` walks towards -45
+  degrees (0: the start direction), at the speed walked when it starts unless speed= says.
+- ``FRAME:stop`` comes to a stop as the data's stopping trials do, and stands.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import MotionManifoldError
+from .heading import HeadingTarget, is_heading_spec, parse_heading
 from .speed import SpeedTarget, parse_speed
 
 
@@ -45,6 +50,13 @@ class ControlSegment:
     trial: str | None = None
     point: tuple[float, ...] | None = None
     speed: SpeedTarget | None = None
+    heading: HeadingTarget | None = None
+    stopping: bool = False  # come to a stop (see driver.StopCommand) and stand
+
+    @property
+    def speed_target(self) -> SpeedTarget | None:
+        """The speed this segment commands (of a speed or a heading target), or None."""
+        return self.heading.speed if self.heading is not None else self.speed
 
     @property
     def stop(self) -> int:
@@ -57,12 +69,17 @@ class ControlSegment:
     @property
     def spec(self) -> str:
         """The segment as it is written on the command line."""
-        if self.speed is not None and self.speed.ramp:
-            return f"{self.start}:{self.target}+{self.speed.ramp}"
+        ramp = self.speed_target.ramp if self.speed_target is not None else 0
+        if ramp:
+            return f"{self.start}:{self.target}+{ramp}"
         return f"{self.start}:{self.target}" + ("" if self.count is None else f"+{self.count}")
 
     @property
     def target(self) -> str:
+        if self.stopping:
+            return "stop"
+        if self.heading is not None:
+            return self.heading.spec
         if self.speed is not None:
             return self.speed.spec
         return self.trial if self.trial is not None else ",".join(f"{v:g}" for v in self.point or ())
@@ -129,6 +146,12 @@ def parse_control(text: str) -> ControlSegment:
         raise MotionManifoldError(f"--control {text!r}: FRAME and COUNT must be whole numbers") from None
     if start < 1 or (n is not None and n < 1):
         raise MotionManifoldError(f"--control {text!r}: FRAME must be >= 1 and COUNT >= 1")
+    if target.lower() == "stop":
+        return ControlSegment(start, n, stopping=True)
+    if is_heading_spec(target):
+        heading = parse_heading(target, n, f"--control {text!r}")
+        ramp = heading.speed.ramp if heading.speed is not None else 0
+        return ControlSegment(start, None if ramp else n, heading=heading)
     if target.lower().startswith(SPEED_PREFIX):
         speed = parse_speed(target, n, f"--control {text!r}")
         # a ramp's COUNT is its length, and the segment holds on after it
@@ -195,7 +218,8 @@ def speed_commands(plan: Sequence[ControlSegment], frames: int) -> NDArray[np.fl
     outside the speed segments."""
     out = np.full(frames, np.nan)
     for seg in plan:
-        if seg.speed is not None:
+        speed = seg.speed_target
+        if speed is not None:
             k = np.arange(seg.start, min(seg.stop, frames))
-            out[k] = [seg.speed.at(int(i - seg.start)) for i in k]
+            out[k] = [speed.at(int(i - seg.start)) for i in k]
     return out

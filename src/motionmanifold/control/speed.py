@@ -117,14 +117,18 @@ class SpeedMap:
     tracks: tuple[int, ...]
 
     @classmethod
-    def of(cls, speeds: Sequence[float]) -> SpeedMap:
+    def of(cls, speeds: Sequence[float], tracks: Sequence[int] | None = None) -> SpeedMap:
+        """From the speeds of tracks ``tracks`` (default: track i has ``speeds[i]``)."""
+        ids = list(range(len(speeds))) if tracks is None else [int(t) for t in tracks]
+        if len(ids) != len(speeds):
+            raise MotionManifoldError("a speed map needs one track per speed")
         if len(speeds) < 2:
             raise MotionManifoldError("speed control needs at least two trials of different speeds")
         order = np.argsort(np.asarray(speeds, dtype=np.float64), kind="stable")
         s = tuple(float(speeds[i]) for i in order)
         if s[-1] - s[0] <= 0:
             raise MotionManifoldError("speed control needs trials of different speeds")
-        return cls(s, tuple(int(i) for i in order))
+        return cls(s, tuple(ids[i] for i in order))
 
     @property
     def low(self) -> float:

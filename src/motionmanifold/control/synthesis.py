@@ -31,7 +31,8 @@ from ..dynamics.rollout import stability
 from ..errors import MotionManifoldError
 from ..mocap.motion import Motion
 from .context import SynthesisContext
-from .driver import Command, Driver, PointCommand, SpeedCommand, TrackCommand
+from .driver import Command, Driver, HeadingCommand, PointCommand, SpeedCommand, StopCommand, TrackCommand
+from .heading import HeadingConfig
 from .schedule import ControlSegment, Start, check_request
 from .speed import SpeedConfig
 
@@ -52,6 +53,7 @@ class SynthesisConfig:
     # its pose is decoded; 0 is DYN alone (benchmarks/bench_steering.py --track-gain)
     track_gain: float = 0.0
     speed: SpeedConfig = field(default_factory=SpeedConfig)  # how speed targets are governed
+    heading: HeadingConfig = field(default_factory=HeadingConfig)  # how heading targets turn
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.track_gain <= 1.0:
@@ -78,6 +80,8 @@ class Synthesis:
     stable_frames: NDArray[np.int64]  # frames before the path froze or left the manifold
     # (B, T) the commanded speed of each frame under a speed target (m/s), NaN elsewhere
     speed_command: Array | None = None
+    # (B, T) the goal heading of each frame under a heading target (radians, + left), NaN elsewhere
+    heading_command: Array | None = None
 
     def __len__(self) -> int:
         return int(self.latents.shape[0])
@@ -99,8 +103,9 @@ def synthesize(
     ]
     for plan in plans:
         for seg in plan:
-            if seg.speed is not None:
-                for v in {seg.speed.start, seg.speed.end}:
+            speed = seg.speed_target
+            if speed is not None:
+                for v in {speed.start, speed.end}:
                     ctx.speeds.check(v, f"--control {seg.spec}", config.speed.extrapolate)
     B = len(starts)
     driver = Driver(
@@ -111,6 +116,7 @@ def synthesize(
         config.speed,
         default=config.default,
         start_tracks=[None if s.trial is None else ctx.track_index(s.trial) for s in starts],
+        heading=config.heading,
     )
     # the frames at which each character's command changes, and to what
     changes: dict[int, dict[int, Command]] = {}
@@ -122,12 +128,14 @@ def synthesize(
     control = np.full((B, T), "", dtype=object)
     labels = np.array([driver.label(b) for b in range(B)], dtype=object)
     commanded = np.full((B, T), np.nan)
+    goals = np.full((B, T), np.nan)
     for k in range(1, T):
         for b, cmd in changes.get(k, {}).items():
             driver.command(b, cmd)
             labels[b] = driver.label(b)
         control[:, k] = labels
         commanded[:, k] = driver.commanded_speeds()
+        goals[:, k] = driver.goal
         frame = driver.step()
         latents.append(frame.latent.clone())
         poses.append(frame.pose.clone())
@@ -140,11 +148,17 @@ def synthesize(
     # a decoder without confidence (PCA) has variance 0 everywhere: nothing is off the manifold
     limit = config.off_manifold * ctx.prior_variance if ctx.prior_variance > 0 else np.inf
     st = stability(path, variance, ctx.data_step, limit)
-    return Synthesis(x, y, variance, variance > limit, control.astype(str), st.stable_frames, commanded)
+    return Synthesis(
+        x, y, variance, variance > limit, control.astype(str), st.stable_frames, commanded, goals
+    )
 
 
 def segment_command(ctx: SynthesisContext, seg: ControlSegment) -> Command:
     """What a control segment asks of the driver."""
+    if seg.stopping:
+        return StopCommand()
+    if seg.heading is not None:
+        return HeadingCommand(seg.heading, seg.target)
     if seg.speed is not None:
         return SpeedCommand(seg.speed, seg.target)
     if seg.trial is not None:

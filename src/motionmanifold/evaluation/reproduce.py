@@ -23,6 +23,7 @@ import torch
 from ..control.context import SynthesisContext
 from ..control.figures import FigureOptions, make_figures
 from ..control.matching import MatchingConfig
+from ..control.styles import speed_trials, trial_styles
 from ..control.synthesis import SynthesisConfig, path_variance
 from ..dynamics.config import RECIPES, VARIANTS, NetworkConfig, TrackingConfig, TrainConfig, recipe_config
 from ..dynamics.run import TRAIN_FILES, TrainOptions, dynamics_dir, load_trained, train_run
@@ -33,6 +34,7 @@ from ..fileio import atomic_write_json, remove_written
 from ..manifold.gplvm import GPLVMConfig, IterationLog
 from ..manifold.io import load_manifold
 from ..manifold.run import MANIFOLD_FILE, FitOptions, fit_run
+from ..manifold.settings import AUTO_INDUCING, AUTO_SPARSE_FRAMES
 from ..provenance import provenance
 from .experiments import (
     Stabilization,
@@ -212,11 +214,18 @@ def reproduce(
 
     t0 = time.perf_counter()
     if (out / MANIFOLD_FILE).exists():
-        _check_made_with(out / "config.json", "gplvm", prof.gplvm.as_dict(), ignore=("device",))
+        # a profile that leaves the inducing points to the data accepts the sparse fit that `fit`
+        # makes above AUTO_SPARSE_FRAMES
+        auto = ("inducing",) if prof.gplvm.inducing is None and _made_sparse(out) else ()
+        _check_made_with(out / "config.json", "gplvm", prof.gplvm.as_dict(), ignore=("device", *auto))
         reused.append("fit")
     else:
         say("fit the manifold")
-        fit_run(FitOptions(out=out, data=opts.data, gplvm=prof.gplvm, force=True), on_fit)
+        # as `fit` does: a sparse model above AUTO_SPARSE_FRAMES (subject 16), exact below (07)
+        fit = FitOptions(
+            out=out, data=opts.data, gplvm=prof.gplvm, force=True, sparse_above=AUTO_SPARSE_FRAMES
+        )
+        fit_run(fit, on_fit)
         timings["fit"] = time.perf_counter() - t0
     runs = [(r, v) for r in recipes for v in variants]
     for r, v in runs:
@@ -242,7 +251,12 @@ def reproduce(
     labeller = TrialLabeller(frames.Y, frames.bounds, opts.device)
     # the speed-control measures' reference and range, the same for every controller
     real = RealGait.of_frames(frames)
-    speeds = (min(frames.speeds), max(frames.speeds))
+    # the range of speed control: its trials' (the straight ones where some turn or stop), and
+    # the slowest and fastest of them as the starts
+    chosen = speed_trials(trial_styles(frames), frames.speeds)
+    by_speed = sorted(chosen, key=lambda k: frames.speeds[k])
+    speeds = (frames.speeds[by_speed[0]], frames.speeds[by_speed[-1]])
+    ends = (frames.names[by_speed[0]], frames.names[by_speed[-1]])
     results: list[VariantResult] = []
     for r, v in runs:
         t0 = time.perf_counter()
@@ -256,7 +270,9 @@ def reproduce(
             t0 = time.perf_counter()
             say(f"speed control ({r})")
             synth = dyn_synthesizer(ctx, SynthesisConfig())
-            result = replace(result, speed_control=speed_experiment(frames, real, synth, speeds, prof.speed))
+            result = replace(
+                result, speed_control=speed_experiment(frames, real, synth, speeds, prof.speed, ends)
+            )
             timings[f"speed control ({r})"] = time.perf_counter() - t0
             t0 = time.perf_counter()
             say(f"figures 3 and 5 ({r})")
@@ -267,7 +283,9 @@ def reproduce(
     t0 = time.perf_counter()
     say("speed control (motion matching)")
     matching = matching_synthesizer(frames, MatchingConfig())
-    baselines = {"motion matching (baseline)": speed_experiment(frames, real, matching, speeds, prof.speed)}
+    baselines = {
+        "motion matching (baseline)": speed_experiment(frames, real, matching, speeds, prof.speed, ends)
+    }
     timings["speed control (motion matching)"] = time.perf_counter() - t0
     say("write the report")
     reference = _reference(frames)
@@ -275,6 +293,15 @@ def reproduce(
         out, prof, results, reference, labeller.sigma, timings, manifold, reused, opts.network, baselines
     )
     return path
+
+
+def _made_sparse(out: Path) -> bool:
+    """Whether the run's fit chose the automatic sparse model (AUTO_INDUCING points)."""
+    try:
+        found = json.loads((out / "config.json").read_text()).get("gplvm", {})
+    except (OSError, ValueError, AttributeError):
+        return False
+    return isinstance(found, dict) and found.get("inducing") == AUTO_INDUCING
 
 
 def _check_made_with(

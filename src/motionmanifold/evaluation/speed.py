@@ -251,11 +251,14 @@ def speed_experiment(
     synth: Synthesizer,
     speeds: tuple[float, float],
     cfg: SpeedExperimentConfig,
+    trials: tuple[str, str] | None = None,
 ) -> SpeedSummary:
     """Held speeds and ramps of one controller, summarized (benchmarks/bench_speed.py prints the
-    per-command rows); ``speeds``: the trials' range (slowest, fastest)."""
+    per-command rows); ``speeds``: the range of the trials speed control blends (slowest,
+    fastest); ``trials``: the two starts (default: the slowest and the fastest trial)."""
     names = frames.names
-    starts = [Start(names[0], cfg.phase), Start(names[-1], cfg.phase)]
+    first, last = trials if trials is not None else (names[0], names[-1])
+    starts = [Start(first, cfg.phase), Start(last, cfg.phase)]
     lo, hi = speeds
     if not cfg.commands(lo, hi):
         raise MotionManifoldError(

@@ -1,0 +1,149 @@
+"""Heading control on CMU subject 16: do commanded turns turn like the data, do the trials' styles
+hold, and do walk <-> run speed changes work?
+
+    python benchmarks/bench_turning.py RUN [--recipe tracking] [--variant full] [--seconds 60]
+        [--speeds 1.0 1.6 2.2] [--lead 0.3] [--engage 10] [--sharp 60] [--pull P] [--figures DIR]
+        [--skip-held]
+
+RUN holds a fitted manifold of subject 16 (or any data with turning trials) and a trained DYN.
+Printed (aims of the issue "Beyond straight walking" in brackets):
+- the real 90-degree turns: per trial its speed, heading change, duration (10% -> 90% of the
+  change) and foot skating over the turn (+-0.25 s);
+- commanded turns of +-90 degrees at each speed (default 1.0, 1.6, 2.2 m/s) after 2 s of straight
+  walking: the heading change reached (aim: within 10 degrees of the command), the duration (aim:
+  within the range of the real turns of that speed class) and skating (aim: no worse than the real
+  turns' of that class), frames off the manifold;
+- held styles: default control (hold) from each trial (not the stops) for --seconds: the mean speed
+  against the trial's (aim: within 10%) and, for straight trials, the heading drift (aim: 10 degrees);
+- gait changes 1.0 -> 3.0 -> 1.0 m/s: seconds until the trailing 1-s speed is within 10% of the
+  command (aim: 2 s), frames off the manifold (aim: 0) and skating of the 2 s after the change
+  against the real straight runs' (aim: no spike beyond theirs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from motionmanifold.control.context import SynthesisContext
+from motionmanifold.control.heading import HeadingConfig
+from motionmanifold.control.styles import STRAIGHT, of_kind
+from motionmanifold.control.synthesis import SynthesisConfig
+from motionmanifold.dynamics.run import load_trained
+from motionmanifold.evaluation.metrics import foot_skating
+from motionmanifold.evaluation.turning import (
+    TurnSample,
+    gait_changes,
+    held_styles,
+    real_turns,
+    turn_figures,
+    turns,
+)
+
+
+def speed_class(real: list[TurnSample], speed: float) -> list[TurnSample]:
+    """The real turns whose speed is nearest this one's class: within 0.35 m/s of the nearest."""
+    nearest = min(real, key=lambda s: abs(s.speed - speed)).speed
+    return [s for s in real if abs(s.speed - nearest) <= 0.35]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", type=Path)
+    ap.add_argument("--recipe", default="tracking")
+    ap.add_argument("--variant", default="full")
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--speeds", type=float, nargs="+", default=[1.0, 1.6, 2.2])
+    ap.add_argument("--lead", type=float, default=HeadingConfig.lead)
+    ap.add_argument("--engage", type=float, default=HeadingConfig.engage)
+    ap.add_argument("--sharp", type=float, default=HeadingConfig.sharp)
+    ap.add_argument("--pull", type=float, default=HeadingConfig.pull)
+    ap.add_argument("--ahead", type=int, default=HeadingConfig.ahead)
+    ap.add_argument("--figures", type=Path, default=None)
+    ap.add_argument("--skip-held", action="store_true")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    ctx = SynthesisContext.for_trained(load_trained(args.run, args.variant, recipe=args.recipe))
+    heading = HeadingConfig(
+        engage=args.engage, sharp=args.sharp, lead=args.lead, pull=args.pull, ahead=args.ahead
+    )
+    config = SynthesisConfig(heading=heading)
+    print(f"run {args.run} ({args.variant}, {args.recipe}); {heading}")
+
+    real = real_turns(ctx)
+    print("\nreal 90-degree turns: trial, speed m/s, change deg, duration s, skating")
+    for s in real:
+        print(f"  {s.name}  {s.speed:.2f}  {s.reached:+6.1f}  {s.duration:.2f}  {s.skating:.2f}")
+
+    t0 = time.perf_counter()
+    samples, _, _ = turns(ctx, config, speeds=args.speeds)
+    seconds = time.perf_counter() - t0
+    print(
+        f"\ncommanded turns ({seconds:.1f} s): command, reached deg, error, duration s [real range], "
+        "skating [real max], off-manifold frames"
+    )
+    ok_heading = ok_duration = ok_skating = 0
+    for s in samples:
+        cls = speed_class(real, s.speed)
+        d_lo, d_hi = min(c.duration for c in cls), max(c.duration for c in cls)
+        sk = max(c.skating for c in cls)
+        ok_heading += abs(s.error) <= 10
+        ok_duration += d_lo <= s.duration <= d_hi
+        ok_skating += s.skating <= sk
+        print(
+            f"  {s.name:16s} {s.reached:+7.1f} {s.error:+7.1f}  {s.duration:.2f} [{d_lo:.2f}-{d_hi:.2f}]"
+            f"  {s.skating:.2f} [{sk:.2f}]  {s.off_manifold}"
+        )
+    n = len(samples)
+    print(
+        f"  heading within 10 deg: {ok_heading}/{n}; duration in the real range: {ok_duration}/{n}; "
+        f"skating no worse than the real turns': {ok_skating}/{n}"
+    )
+    print(f"  mean |error| {np.mean([abs(s.error) for s in samples]):.1f} deg")
+
+    if not args.skip_held:
+        t0 = time.perf_counter()
+        held = held_styles(ctx, config, args.seconds)
+        seconds = time.perf_counter() - t0
+        print(
+            f"\nheld styles, {args.seconds:g} s of default control (hold) ({seconds:.1f} s): "
+            "trial, kind, trial speed, speed, error, heading drift deg, off-manifold frames"
+        )
+        for h in held:
+            print(
+                f"  {h.name} {h.kind:8s} {h.trial_speed:.2f} {h.speed:.2f} {100 * h.speed_error:+6.1f}%"
+                f" {h.drift:+7.1f}  {h.off_manifold}"
+            )
+        speed_ok = sum(abs(h.speed_error) <= 0.1 for h in held)
+        straight = [h for h in held if h.kind == STRAIGHT]
+        drift_ok = sum(abs(h.drift) <= 10 for h in straight)
+        print(
+            f"  speed within 10%: {speed_ok}/{len(held)}; straight trials' heading within 10 deg: "
+            f"{drift_ok}/{len(straight)}"
+        )
+
+    changes, _, _ = gait_changes(ctx, config)
+    f = ctx.latent.frames
+    runs = [k for k in of_kind(ctx.styles, (STRAIGHT,)) if ctx.styles[k].speed > 2.0]
+    real_skating = [foot_skating(f.decode_trial(f.names[k])) for k in runs]
+    top = max(real_skating) if real_skating else float("nan")
+    print(f"\ngait changes (real straight runs' skating: {', '.join(f'{v:.2f}' for v in real_skating)}):")
+    for g in changes:
+        settle = "never" if g.settle is None else f"{g.settle:.2f} s"
+        print(
+            f"  {g.start:g} -> {g.end:g} m/s: within 10% after {settle}, off-manifold {g.off_manifold}, "
+            f"skating {g.skating:.2f} [real max {top:.2f}]"
+        )
+
+    if args.figures is not None:
+        for p in turn_figures(ctx, args.figures, replace(config)):
+            print(f"wrote {p}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,226 @@
+"""Heading as a control: parsing, the turn/straight switch, and turns followed from the turning
+rows of the trials that turn (the mechanics, on a tiny model of five subject-16 trials)."""
+
+from __future__ import annotations
+
+import math
+from itertools import pairwise
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from motionmanifold.control.context import SynthesisContext
+from motionmanifold.control.driver import Driver, HeadingCommand, SpeedCommand, StopCommand, TrackCommand
+from motionmanifold.control.heading import HeadingConfig, HeadingTarget, parse_heading, steer, wrap
+from motionmanifold.control.schedule import Start, parse_control
+from motionmanifold.control.speed import SpeedTarget
+from motionmanifold.control.styles import STOP, TURN, VEER
+from motionmanifold.control.synthesis import SynthesisConfig, synthesize
+from motionmanifold.dynamics.run import TrainedDynamics, load_trained
+from motionmanifold.errors import MotionManifoldError
+
+
+def test_heading_segments_parse() -> None:
+    seg = parse_control("300:speed=1.0,turn=90")
+    assert seg.heading == HeadingTarget(SpeedTarget.hold(1.0), turn=90.0) and seg.count is None
+    assert seg.spec == "300:speed=1,turn=90" and seg.speed_target == SpeedTarget.hold(1.0)
+    seg = parse_control("10:heading=-45+100")
+    assert seg.heading == HeadingTarget(None, heading=-45.0) and seg.count == 100 and seg.speed_target is None
+    ramp = parse_control("10:speed=1..1.8,turn=-90+240")
+    assert (
+        ramp.heading is not None and ramp.heading.speed == SpeedTarget(1.0, 1.8, 240) and ramp.count is None
+    )
+    assert ramp.spec == "10:speed=1..1.8,turn=-90+240"
+    for bad, words in [
+        ("1:turn=left", "not a number of degrees"),
+        ("1:turn=90,heading=10", "exactly one of"),
+        ("1:turn=90,turn=10", "given twice"),
+        ("1:speed=1.0,turn=90,lean=3", "expected speed=M/S,turn=DEGREES"),
+        ("1:turn=720", "at most one full turn"),
+        ("1:turn=nan", "finite"),
+        ("1:speed=-1,turn=90", "positive number"),
+    ]:
+        with pytest.raises(MotionManifoldError, match=words):
+            parse_control(bad)
+
+
+def test_goals_and_wrap() -> None:
+    assert HeadingTarget(turn=90).goal(0.5) == pytest.approx(0.5 + math.pi / 2)
+    assert HeadingTarget(heading=-45).goal(3.0) == pytest.approx(-math.pi / 4)
+    assert wrap(np.array([3 * math.pi / 2, -3 * math.pi / 2, 0.1])) == pytest.approx(
+        [-math.pi / 2, math.pi / 2, 0.1]
+    )
+    assert parse_heading("heading=30", None, "x").spec == "heading=30"
+
+
+def test_steer_starts_ends_and_does_not_restart_while_rotating() -> None:
+    cfg = HeadingConfig(engage=10, lead=0.3)
+    r = math.radians
+    error = np.array([r(90), r(5), r(8), r(-30), r(30)])
+    turning = np.array([-1, -1, 3, 3, -1])
+    side = np.array([0, 0, 1, 1, 0])
+    rate = np.array([0.0, 0.0, r(60), r(60), r(100)])
+    start, done = steer(error, turning, side, rate, cfg)
+    # 90 degrees off: start; 5 degrees: below engage; 8 degrees left while turning at 60 deg/s
+    # (18 degrees carried): done; the error changed sides: done; 30 degrees while still rotating
+    # at 100 deg/s (30 carried + 10): does not start again
+    assert start.tolist() == [True, False, False, False, False]
+    assert done.tolist() == [False, False, True, True, False]
+    with pytest.raises(MotionManifoldError):
+        HeadingConfig(engage=70, sharp=60)
+
+
+def test_heading_commands_are_refused_without_turning_trials(trained: TrainedDynamics) -> None:
+    ctx = SynthesisContext.for_trained(trained)
+    with pytest.raises(MotionManifoldError, match="no training trial turns"):
+        synthesize(ctx, [Start("07_04", 0.2)], [[parse_control("2:turn=90")]], SynthesisConfig(frames=5))
+
+
+@pytest.fixture(scope="module")
+def turning(turning_run: Path) -> TrainedDynamics:
+    return load_trained(turning_run, recipe="tracking")
+
+
+def test_a_turn_follows_the_turning_rows_of_a_trial_to_that_side(turning: TrainedDynamics, spy) -> None:  # type: ignore[no-untyped-def]
+    ctx = SynthesisContext.for_trained(turning)
+    styles = ctx.styles
+    left = next(k for k, s in enumerate(styles) if s.kind == TURN and s.side == 1)
+    right = next(k for k, s in enumerate(styles) if s.kind == TURN and s.side == -1)
+    start = ctx.track_index("16_16")
+    hist = torch.stack([ctx.history(Start("16_16", 0.3))] * 3)
+    driver = Driver(ctx, hist, start_tracks=[start] * 3)
+    driver.command(0, HeadingCommand(HeadingTarget(SpeedTarget.hold(1.2), turn=90), "turn=90"))
+    driver.command(1, HeadingCommand(HeadingTarget(SpeedTarget.hold(1.2), turn=-90), "turn=-90"))
+    driver.command(2, HeadingCommand(HeadingTarget(SpeedTarget.hold(1.2), turn=3), "turn=3"))
+    assert driver.goal == pytest.approx([math.pi / 2, -math.pi / 2, math.radians(3)])
+    driver.step()
+    assert driver.turning.tolist() == [left, right, -1]  # 3 degrees: below engage, walks straight
+    rows = driver._rows[:2]
+    enter = round(HeadingConfig().enter * ctx.latent.frames.fps)
+    for b, k in ((0, left), (1, right)):
+        lo, hi = styles[k].rows
+        # the window enters the turn at its start: from 0.3 s before the span to a third into it
+        assert lo - enter <= rows[b] <= lo + (hi - lo) // 3
+    # while it turns, the window moves on through the trial and never goes back
+    seen = [int(driver._rows[1])]
+    for _ in range(12):
+        driver.step()
+        if driver.turning[1] != right:
+            break
+        seen.append(int(driver._rows[1]))
+    assert all(b >= a for a, b in pairwise(seen)) and (len(seen) < 4 or seen[-1] > seen[0])
+    assert np.isfinite(driver.blend_speed[2]) and np.isnan(driver.blend_speed[:2]).all()
+    # reaching the goal ends the turn: the character walks straight on at its speed
+    driver.heading[0] = driver.goal[0] - math.radians(1)
+    driver.yaw_rate[0] = 0.0
+    driver.step()
+    assert driver.turning[0] == -1 and np.isfinite(driver.blend_speed[0])
+    assert driver.commanded_speeds() == pytest.approx([1.2, 1.2, 1.2])
+
+
+def test_a_small_error_veers_and_a_hold_keeps_the_goal(turning: TrainedDynamics) -> None:
+    ctx = SynthesisContext.for_trained(turning)
+    veer = [k for k, s in enumerate(ctx.styles) if s.kind == VEER]
+    hist = ctx.history(Start("16_16", 0.3))[None]
+    driver = Driver(ctx, hist, default="hold", start_tracks=[ctx.track_index("16_16")])
+    walked = float(driver.walked_speed()[0])
+    driver.command(0, HeadingCommand(HeadingTarget(None, heading=30), "heading=30"))
+    # no speed commanded: the speed walked when the command starts, within speed control's range
+    assert driver.commanded_speed(0) == pytest.approx(min(max(walked, ctx.speeds.low), ctx.speeds.high))
+    driver.step()
+    assert driver.turning[0] in veer  # 30 degrees left: the left veer (the only one)
+    driver.command(0, None)  # under hold: keeps walking towards 30 degrees
+    cmd = driver.commands[0]
+    assert isinstance(cmd, HeadingCommand) and cmd.target.heading == pytest.approx(30.0)
+    # on data that turns, a speed command keeps the heading the character has when it starts
+    driver.command(0, SpeedCommand(SpeedTarget.hold(1.2), "speed=1.2"))
+    cmd = driver.commands[0]
+    assert (
+        isinstance(cmd, HeadingCommand)
+        and cmd.label == "speed=1.2"
+        and cmd.target.speed == SpeedTarget.hold(1.2)
+    )
+    assert driver.goal[0] == pytest.approx(float(wrap(driver.heading[:1])[0]), abs=1e-6)
+    # the same speed again carries on (the page sends it every frame): the goal stays
+    goal = float(driver.goal[0])
+    driver.heading[0] += 0.3
+    driver.command(0, SpeedCommand(SpeedTarget.hold(1.2), "speed=1.2"))
+    assert driver.commands[0] is cmd and driver.goal[0] == goal
+    # and the hold of a straight trial is its speed towards the heading the character has then
+    straight = Driver(ctx, hist, default="hold", start_tracks=[ctx.track_index("16_21")], headings=[0.4])
+    held = straight.commands[0]
+    assert isinstance(held, HeadingCommand) and held.label == "hold 16_21"
+    assert held.target.speed == SpeedTarget.hold(ctx.styles[ctx.track_index("16_21")].speed)
+    assert straight.goal[0] == pytest.approx(0.4)
+    # without keep, the speed blend alone and the trial's track
+    plain = Driver(
+        ctx, hist, default="hold", start_tracks=[ctx.track_index("16_21")], heading=HeadingConfig(keep=False)
+    )
+    assert isinstance(plain.commands[0], TrackCommand)
+    plain.command(0, SpeedCommand(SpeedTarget.hold(1.2), "speed=1.2"))
+    assert isinstance(plain.commands[0], SpeedCommand) and np.isnan(plain.goal[0])
+
+
+def test_synthesis_under_a_heading_schedule_is_finite_and_takes_and_splits_batches(
+    turning: TrainedDynamics,
+) -> None:
+    ctx = SynthesisContext.for_trained(turning)
+    plan = [parse_control("10:speed=1.2,turn=90+80"), parse_control("90:heading=0")]
+    out = synthesize(ctx, [Start("16_16", 0.2), Start("16_21", 0.2)], [plan, []], SynthesisConfig(frames=160))
+    assert np.isfinite(out.poses).all()
+    assert out.control[0, 10] == "speed=1.2,turn=90" and out.control[0, 100] == "heading=0"
+    assert out.speed_command is not None and out.speed_command[0, 10] == pytest.approx(1.2)
+    # the heading the driver integrates is the decoded motion's
+    hist = torch.stack([ctx.history(Start("16_16", 0.2))] * 2)
+    driver = Driver(ctx, hist, headings=[0.0, 1.0])
+    driver.command(1, HeadingCommand(HeadingTarget(SpeedTarget.hold(1.2), turn=90), "turn=90"))
+    poses = [driver.controller.pose.double().cpu().numpy()]
+    for _ in range(40):
+        poses.append(driver.step().pose.double().cpu().numpy())
+    motion = ctx.latent.frames.decode(np.stack(poses)[:, 1])
+    assert float(motion.headings()[-1] - motion.headings()[0]) == pytest.approx(
+        float(driver.heading[1] - 1.0), abs=1e-3
+    )
+    part = driver.take([1])
+    assert part.turning.tolist() == driver.turning[[1]].tolist() and part.goal[0] == driver.goal[1]
+    part.extend(driver.take([0]))
+    assert part.heading.tolist() == pytest.approx([driver.heading[1], driver.heading[0]])
+
+
+def test_a_stop_is_parsed_and_refused_without_stopping_trials(turning_run: Path) -> None:
+    seg = parse_control("30:stop")
+    assert seg.stopping and seg.target == "stop" and seg.spec == "30:stop" and seg.count is None
+    # the tiny run has no stopping trial: refused with one line
+    tiny = SynthesisContext.for_trained(load_trained(turning_run, recipe="tracking"))
+    assert not [s for s in tiny.styles if s.kind == STOP]
+    with pytest.raises(MotionManifoldError, match="no training trial stops"):
+        synthesize(tiny, [Start("16_16", 0.2)], [[seg]], SynthesisConfig(frames=40))
+
+
+def test_stop_mechanics_on_a_run_with_a_stopping_trial(stopping: TrainedDynamics) -> None:
+    ctx = SynthesisContext.for_trained(stopping)
+    stop = next(k for k, s in enumerate(ctx.styles) if s.kind == STOP)
+    lo, hi = ctx.styles[stop].rows
+    assert ctx.latent.frames.bounds[stop] < lo < hi == ctx.latent.frames.bounds[stop + 1]
+    hist = ctx.history(Start("16_16", 0.3))[None]
+    driver = Driver(ctx, hist, default="hold", start_tracks=[ctx.track_index("16_16")])
+    driver.command(0, StopCommand())
+    assert driver.commanded_speed(0) == 0.0
+    rows = []
+    for _ in range(HeadingConfig().stall * (hi - lo + 30)):  # at least a row every `stall` steps
+        driver.step()
+        rows.append(int(driver._rows[0]))
+    assert driver.turning[0] == stop and all(b >= a for a, b in pairwise(rows))
+    end = ctx.latent.frames.bounds[stop + 1] - 2
+    assert rows[-1] == end  # it stands at the trial's end
+    # a later hold keeps standing, it does not stop again from the start of the stopping rows
+    driver.command(0, None)
+    driver.step()
+    assert isinstance(driver.commands[0], StopCommand) and int(driver._rows[0]) == end
+
+
+@pytest.fixture(scope="module")
+def stopping(stopping_run: Path) -> TrainedDynamics:
+    return load_trained(stopping_run, recipe="tracking")

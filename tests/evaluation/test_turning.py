@@ -1,0 +1,37 @@
+"""The turning measures: turn spans and durations, and real turns measured as synthesized ones."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from motionmanifold.control.context import SynthesisContext
+from motionmanifold.control.synthesis import SynthesisConfig
+from motionmanifold.dynamics.run import load_trained
+from motionmanifold.evaluation.turning import real_turns, turn_span, turns
+
+
+def test_turn_span_is_from_10_to_90_percent_of_the_change() -> None:
+    heading = np.concatenate([np.zeros(10), np.linspace(0, 1.0, 101), np.ones(30)])
+    change, a, b = turn_span(heading, 5, 10)
+    assert change == pytest.approx(1.0)
+    assert a == 10 + 10 and b == 10 + 90  # 0.1 and 0.9 of the way
+    flat = turn_span(np.zeros(20), 3, 5)
+    assert flat == (0.0, 3, 3)
+    # a turn to the right: the same on the negative side
+    change, a, b = turn_span(-heading, 0, 10)
+    assert change == pytest.approx(-1.0) and (a, b) == (20, 100)
+
+
+def test_real_and_commanded_turns_are_measured_alike(turning_run: Path) -> None:
+    ctx = SynthesisContext.for_trained(load_trained(turning_run, recipe="tracking"))
+    real = real_turns(ctx)
+    assert sorted(r.name for r in real) == ["16_17", "16_19"]
+    for r in real:
+        assert abs(r.reached) == pytest.approx(90, abs=8) and 0.2 < r.duration < 1.5
+    samples, motions, switch = turns(ctx, SynthesisConfig(), speeds=(1.2,), after=2.0)
+    assert [s.command for s in samples] == [90.0, -90.0] and switch == 120
+    assert len(motions) == 2 and all(math.isfinite(s.reached) for s in samples)

@@ -2,7 +2,8 @@
 hold, and do walk <-> run speed changes work?
 
     python benchmarks/bench_turning.py RUN [--recipe tracking] [--variant full] [--seconds 60]
-        [--speeds 1.0 1.6 2.2] [--lead 0.3] [--engage 10] [--sharp 60] [--pull P] [--figures DIR]
+        [--speeds 1.0 1.6 2.2] [--lead 0.3] [--engage 10] [--sharp 60] [--pull P] [--veer-pull P] [--ahead 1]
+        [--figures DIR]
         [--skip-held]
 
 RUN holds a fitted manifold of subject 16 (or any data with turning trials) and a trained DYN.
@@ -63,6 +64,7 @@ def main() -> None:
     ap.add_argument("--engage", type=float, default=HeadingConfig.engage)
     ap.add_argument("--sharp", type=float, default=HeadingConfig.sharp)
     ap.add_argument("--pull", type=float, default=HeadingConfig.pull)
+    ap.add_argument("--veer-pull", type=float, default=HeadingConfig.veer_pull)
     ap.add_argument("--ahead", type=int, default=HeadingConfig.ahead)
     ap.add_argument("--figures", type=Path, default=None)
     ap.add_argument("--skip-held", action="store_true")

@@ -97,6 +97,7 @@ def test_a_turn_follows_the_turning_rows_of_a_trial_to_that_side(turning: Traine
     assert driver.goal == pytest.approx([math.pi / 2, -math.pi / 2, math.radians(3)])
     driver.step()
     assert driver.turning.tolist() == [left, right, -1]  # 3 degrees: below engage, walks straight
+    assert np.isfinite(driver.blend_speed[2]) and np.isnan(driver.blend_speed[:2]).all()
     rows = driver._rows[:2]
     enter = round(HeadingConfig().enter * ctx.latent.frames.fps)
     for b, k in ((0, left), (1, right)):
@@ -111,7 +112,6 @@ def test_a_turn_follows_the_turning_rows_of_a_trial_to_that_side(turning: Traine
             break
         seen.append(int(driver._rows[1]))
     assert all(b >= a for a, b in pairwise(seen)) and (len(seen) < 4 or seen[-1] > seen[0])
-    assert np.isfinite(driver.blend_speed[2]) and np.isnan(driver.blend_speed[:2]).all()
     # reaching the goal ends the turn: the character walks straight on at its speed
     driver.heading[0] = driver.goal[0] - math.radians(1)
     driver.yaw_rate[0] = 0.0

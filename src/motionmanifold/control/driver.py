@@ -356,7 +356,7 @@ class Driver:
                 states[b], projected[b] = pk.states, pk.projected
             speed_pull = bool(on_speed) and self.speed.pull > 0
             track_pull = bool(on_track) and self.track_gain > 0
-            turn_pull = bool(on_turn) and self.heading_cfg.pull > 0
+            turn_pull = bool(on_turn) and max(self.heading_cfg.pull, self.heading_cfg.veer_pull) > 0
             gains = np.zeros(B)
             goals = torch.zeros_like(x) if speed_pull or track_pull or turn_pull else x
             if on_speed:
@@ -372,7 +372,10 @@ class Driver:
             if turn_pull:
                 # the successor of each turn window's last row (it has one: see _turn_rows)
                 nxt = torch.as_tensor(self._rows[on_turn] + 1, device=ctx.device)
-                gains[on_turn] = self.heading_cfg.pull
+                cfg = self.heading_cfg
+                gains[on_turn] = [
+                    cfg.veer_pull if ctx.styles[t].kind == VEER else cfg.pull for t in self.turning[on_turn]
+                ]
                 goals[torch.as_tensor(on_turn, device=ctx.device)] = ctx.track_X[nxt]
                 # a stop that has reached its trial's end stands: its state is held at the last frame
                 ends = np.asarray(ctx.phases.bounds)[self.turning[on_turn] + 1] - 2

@@ -32,14 +32,17 @@ class HeadingConfig:
     engage: float = 6.0  # degrees of heading error from which a character turns (10: see the README)
     within: float = 3.0  # degrees of error (beyond what the yaw carries) at which a turn ends
     sharp: float = 60.0  # from this error (degrees) a 90-degree turn trial, below it a veer
-    lead: float = 0.3  # seconds: the turn ends when the error is below |yaw rate| x lead
+    lead: float = 0.0  # seconds: the turn ends when the error is below |yaw rate| x lead (0.3: README)
     smooth: float = 0.25  # seconds: time constant of the yaw rate the lead is computed from
     enter: float = 0.3  # seconds before the turning span from which a turn window may start
     ahead: int = 1  # rows a turn window may move on per step (more skips rows, and their yaw)
     stall: int = 2  # steps a turn window may stay on one row before it is moved on
     # like SynthesisConfig.track_gain for the turn's trial: each new state moves this fraction of
-    # the way to the successor of the turn window's last row (0: DYN alone)
-    pull: float = 0.5
+    # the way to the successor of the turn window's last row (0: DYN alone); ``pull`` for a
+    # 90-degree turn or a stop (1: the data's own turn, as DYN alone follows it only a little),
+    # ``veer_pull`` for a veer, the small corrections that keep a heading (more slows speed changes)
+    pull: float = 1.0
+    veer_pull: float = 0.5
     # on data with turning trials, a speed command (and the hold of a straight trial) keeps the
     # heading it starts at, turning back with a veer when it drifts (False: the speed blend alone)
     keep: bool = True
@@ -53,8 +56,8 @@ class HeadingConfig:
             raise MotionManifoldError(
                 f"heading lead and entry must be >= 0 s and smoothing > 0 s, got {self}"
             )
-        if not 0.0 <= self.pull <= 1.0:
-            raise MotionManifoldError(f"heading pull must be in [0, 1], got {self.pull}")
+        if not (0.0 <= self.pull <= 1.0 and 0.0 <= self.veer_pull <= 1.0):
+            raise MotionManifoldError(f"heading pulls must be in [0, 1], got {self.pull}, {self.veer_pull}")
         if self.ahead < 1 or self.stall < 1:
             raise MotionManifoldError(f"a turn window moves on by >= 1 row after >= 1 step, got {self}")
 

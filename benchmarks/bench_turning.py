@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -143,7 +142,7 @@ def main() -> None:
         )
 
     if args.figures is not None:
-        for p in turn_figures(ctx, args.figures, replace(config)):
+        for p in turn_figures(ctx, args.figures, config):
             print(f"wrote {p}")
 
 

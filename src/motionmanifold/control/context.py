@@ -68,20 +68,6 @@ class SynthesisContext:
         chosen = speed_trials(self.styles, f.speeds)
         return SpeedMap.of([f.speeds[k] for k in chosen], chosen)
 
-    @cached_property
-    def turns(self) -> TrackTable:
-        """The rows a heading command's turn may align to: of a veer or a turn, its turning span
-        only (a window ending before the turn would walk straight on); of other trials, their
-        track's rows."""
-        allowed = self.tracks.allowed.clone()
-        for k, s in enumerate(self.styles):
-            if s.side:
-                lo, hi = s.rows
-                keep = torch.zeros_like(allowed[k])
-                keep[lo : hi - 1] = True
-                allowed[k] &= keep
-        return TrackTable(allowed, self.tracks.history, self.tracks.trial_of)
-
     def track_index(self, name: str) -> int:
         if name not in self.track_names:
             raise MotionManifoldError(f"no control track {name!r} (trials: {', '.join(self.track_names)})")
@@ -106,7 +92,6 @@ class SynthesisContext:
             np.concatenate([self.phases.phase, phase]), bounds, np.append(self.phases.periods, target.period)
         )
         self.tracks = TrackTable.build(bounds, self.n, self.device)
-        self.__dict__.pop("turns", None)  # made again, over the new rows, on next use
         self.track_names.append(target.name)
 
     @classmethod

@@ -279,20 +279,24 @@ class Driver:
     def _keeps_heading(self) -> bool:
         return self.heading_cfg.keep and bool(of_kind(self.ctx.styles, (TURN, VEER)))
 
+    def _heading_deg(self, b: int) -> float:
+        """Character b's heading now, in degrees wrapped to [-180, 180) (as a command states it)."""
+        return round(math.degrees(float(wrap(np.asarray(self.heading[b])))), 6)
+
+    def _window_end(self, k: int) -> int:
+        """The last row of trial k a turn (or stop) window may end at: the last with a successor."""
+        return int(self.ctx.phases.bounds[k + 1]) - 2
+
     def _keeping_heading(self, cmd: Command, b: int) -> Command:
         """With HeadingConfig.keep, on data with turning trials, a speed command as a heading
         command: that speed towards the heading the character has when it starts (a plain speed
         blend drifts off its direction: on subject 16 by 160-540 degrees a minute at a walk)."""
         if not (isinstance(cmd, SpeedCommand) and self._keeps_heading()):
             return cmd
-        here = round(math.degrees(float(wrap(np.asarray(self.heading[b])))), 6)
-        if isinstance(self.commands[b], HeadingCommand) and self._same_speed(cmd, self.commands[b]):
-            return self.commands[b]  # the same speed again: it keeps the heading it keeps
-        return HeadingCommand(HeadingTarget(cmd.target, heading=here), cmd.label)
-
-    @staticmethod
-    def _same_speed(cmd: SpeedCommand, now: Command) -> bool:
-        return isinstance(now, HeadingCommand) and now.target.speed == cmd.target and not cmd.target.ramp
+        now = self.commands[b]
+        if isinstance(now, HeadingCommand) and now.target.speed == cmd.target and not cmd.target.ramp:
+            return now  # the same speed again: it keeps the heading it keeps
+        return HeadingCommand(HeadingTarget(cmd.target, heading=self._heading_deg(b)), cmd.label)
 
     def _hold_of(self, cmd: TrackCommand | SpeedCommand | HeadingCommand | StopCommand, b: int) -> Command:
         """What "hold" keeps after ``cmd``: its track, its (final) speed, or its speed and its goal
@@ -303,8 +307,7 @@ class Driver:
             if style is not None and style.kind == STRAIGHT and self._keeps_heading():
                 lo, hi = self.ctx.speeds.low, self.ctx.speeds.high
                 held = SpeedTarget.hold(min(max(style.speed, lo), hi))
-                here = round(math.degrees(float(wrap(np.asarray(self.heading[b])))), 6)
-                target = HeadingTarget(held, heading=here)
+                target = HeadingTarget(held, heading=self._heading_deg(b))
                 return HeadingCommand(target, f"hold {self.ctx.track_names[cmd.track]}")
             return TrackCommand(cmd.track, f"hold {self.ctx.track_names[cmd.track]}")
         if isinstance(cmd, StopCommand):
@@ -378,11 +381,11 @@ class Driver:
                 ]
                 goals[torch.as_tensor(on_turn, device=ctx.device)] = ctx.track_X[nxt]
                 # a stop that has reached its trial's end stands: its state is held at the last frame
-                ends = np.asarray(ctx.phases.bounds)[self.turning[on_turn] + 1] - 2
                 standing = [
                     b
-                    for b, r, e in zip(on_turn, self._rows[on_turn], ends, strict=True)
-                    if isinstance(self.commands[b], StopCommand) and r >= e
+                    for b in on_turn
+                    if isinstance(self.commands[b], StopCommand)
+                    and self._rows[b] >= self._window_end(int(self.turning[b]))
                 ]
                 gains[standing] = 1.0
             if speed_pull or track_pull or turn_pull:
@@ -433,8 +436,7 @@ class Driver:
         side = np.asarray([styles[t].side if t >= 0 else 0 for t in self.turning[c]], dtype=np.int64)
         start, done = steer(error, self.turning[c], side, self.yaw_rate[c], self.heading_cfg)
         # a turn whose window has reached its trial's end is over, whatever the error
-        bounds = self.ctx.phases.bounds
-        trial_end = np.asarray([bounds[t + 1] - 2 if t >= 0 else 0 for t in self.turning[c]])
+        trial_end = np.asarray([self._window_end(int(t)) if t >= 0 else 0 for t in self.turning[c]])
         done |= (self.turning[c] >= 0) & (self._turn_row[c] >= trial_end)
         self.turning[c[done]] = -1
         self._turn_row[c[start | done]] = -1
@@ -476,7 +478,7 @@ class Driver:
         for i, b in enumerate(chars):
             k = int(self.turning[b])
             lo, hi = ctx.styles[k].rows
-            first, last = bounds[k], bounds[k + 1] - 2  # rows with a successor in the trial
+            first, last = bounds[k], self._window_end(k)
             prev = int(self._turn_row[b])
             if prev < 0:
                 a = max(first, lo - round(cfg.enter * fps))

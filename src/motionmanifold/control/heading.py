@@ -3,14 +3,16 @@ paper, whose model only walks straight.
 
 A turn is not made by rotating the root (the feet would slide): the character follows the turning
 rows of a training trial that turns to that side (see :mod:`.styles`), a 90-degree turn for a large
-heading error and a veer for a small one, the trial nearest the commanded speed. Which rows it
-follows is the tracking recipe's rule (the row nearest the character's state), restricted to the
-trial's turning span, so the character enters the turn from wherever it is in its stride. Once the
-heading error is within what the turn still carries (the current yaw rate times ``lead`` seconds)
-it goes back to walking straight at the commanded speed (the speed blend of :mod:`.speed`); a
-character under a heading command that drifts more than ``engage`` degrees off its goal turns back
-(with a veer). Headings are in degrees here and radians inside the driver; + is to the left
-(yaw about +y), 0 the character's start direction unless the caller places it otherwise.
+heading error and a veer for a small one, the trial nearest the commanded speed. It enters the
+turn at the row nearest its state among the turn's first rows, so from wherever it is in its
+stride, then moves on through the trial at most one row per frame, each new state pulled to the
+trial's next one (``pull``, ``veer_pull``; see ``Driver._turn_rows``). Once the heading error is
+within ``within`` degrees beyond what the turn still carries (the current yaw rate times ``lead``
+seconds) it goes back to walking straight at the commanded speed (the speed blend of
+:mod:`.speed`); a character under a heading command that drifts more than ``engage`` degrees off
+its goal turns back (with a veer). Headings are in degrees here and radians inside the driver; +
+is to the left (yaw about +y), 0 the character's start direction unless the caller places it
+otherwise.
 """
 
 from __future__ import annotations

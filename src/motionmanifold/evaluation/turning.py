@@ -215,8 +215,8 @@ def gait_changes(
     hold: float = 5.0,
 ) -> tuple[list[GaitChange], Array, Array]:
     """From a walk at ``walk`` m/s: ``run`` after ``hold`` s, back to ``walk`` after another ``hold``
-    s, measured over the ``hold`` s after each change. Also returns the command and the trailing
-    1-s speed per frame."""
+    s, measured over the ``hold`` s after each change. Also returns the commanded speed (NaN at
+    the start frame) and the trailing 1-s speed per frame."""
     fps = ctx.latent.frames.fps
     k = round(hold * fps)
     schedule = [
@@ -227,9 +227,6 @@ def gait_changes(
     syn = synthesize(ctx, [_straight_start(ctx.styles, walk)], [schedule], replace(config, frames=3 * k))
     motion = ctx.latent.frames.decode(syn.poses[0])
     speed = window_speed(motion, round(fps))
-    command = np.where(np.arange(3 * k) < k, walk, np.where(np.arange(3 * k) < 2 * k, run, walk)).astype(
-        float
-    )
     out = []
     for a, (v0, v1) in ((k, (walk, run)), (2 * k, (run, walk))):
         within = np.abs(speed[a : a + k] - v1) <= 0.1 * v1
@@ -239,7 +236,8 @@ def gait_changes(
             settle = 0.0 if bad.size == 0 else float(bad[-1] + 1) / fps
         part = motion.slice(a, min(a + round(2 * fps), motion.n_frames))
         out.append(GaitChange(v0, v1, settle, int(syn.off_manifold[0, a : a + k].sum()), foot_skating(part)))
-    return out, command, speed
+    assert syn.speed_command is not None
+    return out, syn.speed_command[0], speed
 
 
 # the sequence the steering figure and the README's GIF show: walk, turn left, jog, turn right

@@ -2,9 +2,15 @@
 frames and of held-out ones, and the held-out frames' structure, beside PCA of the same d.
 
     python benchmarks/bench_latent_dim.py [DATA] [--dims 3,4,5,6,7,8] [--inducing 512] [--iters 80]
+                                          [--objective likelihood|reconstruction]
 
 Held out: the last 20% of every trial. The GPLVM is fitted on the first 80%, the held-out poses are
-projected into it (Y* -> X*, manifold/projection.py) and decoded again; errors are mean joint
+projected into it (Y* -> X*, manifold/projection.py, by ``--objective``: the GP likelihood, which
+may move a pose unlike the training ones where the variance explains it, or the pose error alone)
+and decoded again; ``nearest cm`` is the error of the nearest training pose, what a lookup gets;
+``skating`` is the foot skating (evaluation.metrics) of the training frames as the GP mean decodes
+them, per trial, beside the real trials' (printed in the header): a synthesis decoded by that mean
+slides its feet at least as much; errors are mean joint
 position errors in cm (pose in the heading frame). Structure: 5-NN accuracy of each held-out
 frame's trial and speed group (slow / medium / fast thirds of the trials) against the training
 latents. ``lengthscale / spread`` is each lengthscale over the latents' standard deviation along
@@ -21,6 +27,7 @@ import numpy as np
 import torch
 
 from motionmanifold.errors import MotionManifoldError
+from motionmanifold.evaluation.metrics import foot_skating
 from motionmanifold.features.frames import PoseFrames
 from motionmanifold.features.pose import encode
 from motionmanifold.manifold.gplvm import GPLVMConfig, fit_gplvm, pca
@@ -43,12 +50,19 @@ def error_cm(frames: PoseFrames, Y: np.ndarray, Y_hat: np.ndarray) -> float:
     return float(np.linalg.norm(a - b, axis=-1).mean() * 100)
 
 
+def skating(frames: PoseFrames, Y: np.ndarray) -> float:
+    """Mean foot skating (evaluation.metrics.foot_skating) over the trials of rows Y (frames' rows)."""
+    b = frames.bounds
+    return float(np.mean([foot_skating(frames.decode(Y[b[k] : b[k + 1]])) for k in range(len(b) - 1)]))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data", nargs="?")
     ap.add_argument("--dims", default="3,4,5,6,7,8")
     ap.add_argument("--inducing", type=int, default=512, help="M inducing points (0: the exact model)")
     ap.add_argument("--iters", type=int, default=80)
+    ap.add_argument("--objective", choices=("likelihood", "reconstruction"), default="likelihood")
     args = ap.parse_args()
     ds = load_dataset(args.data, fps=60.0)
     cut = {m.name: int(0.8 * m.n_frames) for m in ds}
@@ -62,14 +76,20 @@ def main() -> None:
         trial_of += [k] * (ds[name].n_frames - cut[name])
     Y_test, y_test = np.concatenate(held), np.asarray(trial_of)
     groups = speed_groups(list(train.speeds))
+    nearest_rows = train.Y[
+        torch.cdist(torch.as_tensor(Y_test), torch.as_tensor(train.Y)).argmin(dim=1).numpy()
+    ]
     y_train = train.labels
     model = f"sparse M={args.inducing}" if args.inducing else "exact"
     print(
         f"{ds.root}: {len(train.names)} trials, {train.Y.shape[0]} training and {len(Y_test)} held-out "
-        f"frames at 60 Hz; GPLVM {model}, {args.iters} iterations; torch {torch.get_num_threads()} threads"
+        f"frames at 60 Hz; GPLVM {model}, {args.iters} iterations; projection by {args.objective}; "
+        f"torch {torch.get_num_threads()} threads; "
+        f"the real trials' foot skating {skating(train, train.Y):.2f}"
     )
     print(
-        f"{'d':>2} {'fit s':>6} {'train cm':>8} {'held cm':>7} {'PCA held':>8} {'trial 5-NN':>10} "
+        f"{'d':>2} {'fit s':>6} {'train cm':>8} {'held cm':>7} {'PCA held':>8} {'nearest cm':>10} "
+        f"{'skating':>7} {'trial 5-NN':>10} "
         f"{'PCA':>5} {'speed 5-NN':>10} {'PCA':>5}  lengthscale / spread"
     )
     for d in (int(v) for v in args.dims.split(",")):
@@ -84,7 +104,11 @@ def main() -> None:
         with torch.no_grad():
             rec = fit.decoder.decode_mean(torch.as_tensor(fit.X)).numpy()
         X_test, _ = project(
-            fit.decoder, torch.as_tensor(Y_test), torch.as_tensor(fit.X), torch.as_tensor(train.Y)
+            fit.decoder,
+            torch.as_tensor(Y_test),
+            torch.as_tensor(fit.X),
+            torch.as_tensor(train.Y),
+            objective=args.objective,
         )
         with torch.no_grad():
             rec_test = fit.decoder.decode_mean(X_test).numpy()
@@ -98,6 +122,7 @@ def main() -> None:
             error_cm(train, train.Y, rec),
             error_cm(train, Y_test, rec_test),
             error_cm(train, Y_test, pca_test @ loadings + mean),
+            error_cm(train, Y_test, nearest_rows),
         )
         accuracy = (
             knn_accuracy(fit.X, y_train, Xt, y_test),
@@ -107,6 +132,7 @@ def main() -> None:
         )
         print(
             f"{d:>2} {seconds:>6.0f} {errors[0]:>8.2f} {errors[1]:>7.2f} {errors[2]:>8.2f} "
+            f"{errors[3]:>10.2f} {skating(train, rec):>7.2f} "
             f"{accuracy[0]:>10.3f} {accuracy[1]:>5.3f} {accuracy[2]:>10.3f} {accuracy[3]:>5.3f}  "
             + " ".join(f"{v:.2f}" for v in spread)
             + (f"  collapsed: dim {', '.join(str(k + 1) for k in collapsed)}" if collapsed else ""),

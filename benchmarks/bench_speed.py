@@ -66,6 +66,7 @@ def held_summary(
     gait_ok = np.array([r.stride_error <= 0.1 and r.cadence_error <= 0.1 for r in rows])
     real_skate = [s.skating for s in real.samples]
     skate = np.array([r.gait.skating for r in rows])
+    locked = np.array([r.skating_locked for r in rows])
     jerk = np.array([r.jerk for r in rows])
     frames = sum(1 for _ in rows)
     return [
@@ -78,7 +79,8 @@ def held_summary(
         f"(stride error median {finite_median([r.stride_error for r in rows]):.1%}, cadence "
         f"{finite_median([r.cadence_error for r in rows]):.1%}; NaN: no periodic leg swing)",
         f"  foot skating {skate.mean():.3f} (max {skate.max():.3f}; real trials {min(real_skate):.3f}-"
-        f"{max(real_skate):.3f}); jerk {np.nanmean(jerk):.0f} m/s^3 (real "
+        f"{max(real_skate):.3f}), with the feet locked (synthesize --foot-lock) {locked.mean():.3f} "
+        f"(max {locked.max():.3f}); jerk {np.nanmean(jerk):.0f} m/s^3 (real "
         f"{min(real_jerk):.0f}-{max(real_jerk):.0f}); off-manifold frames "
         f"{sum(r.off_manifold for r in rows)}; all finite {all(r.finite for r in rows)}",
         f"  cost {seconds * 1e3:.3f} ms per frame per character (batched)",

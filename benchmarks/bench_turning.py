@@ -67,28 +67,40 @@ def main() -> None:
     ap.add_argument("--ahead", type=int, default=HeadingConfig.ahead)
     ap.add_argument("--figures", type=Path, default=None)
     ap.add_argument("--skip-held", action="store_true")
+    ap.add_argument("--choose", default=HeadingConfig.choose, choices=["speed", "turn"])
+    ap.add_argument("--band", type=float, default=HeadingConfig.band)
     args = ap.parse_args()
     torch.set_num_threads(1)
     ctx = SynthesisContext.for_trained(load_trained(args.run, args.variant, recipe=args.recipe))
     heading = HeadingConfig(
-        engage=args.engage, sharp=args.sharp, lead=args.lead, pull=args.pull, ahead=args.ahead
+        engage=args.engage,
+        sharp=args.sharp,
+        lead=args.lead,
+        pull=args.pull,
+        veer_pull=args.veer_pull,
+        ahead=args.ahead,
+        choose=args.choose,
+        band=args.band,
     )
     config = SynthesisConfig(heading=heading)
     print(f"run {args.run} ({args.variant}, {args.recipe}); {heading}")
 
     real = real_turns(ctx)
-    print("\nreal 90-degree turns: trial, speed m/s, change deg, duration s, skating")
+    print("\nreal 90-degree turns: trial, speed m/s, change deg, duration s, skating (feet locked)")
     for s in real:
-        print(f"  {s.name}  {s.speed:.2f}  {s.reached:+6.1f}  {s.duration:.2f}  {s.skating:.2f}")
+        print(
+            f"  {s.name}  {s.speed:.2f}  {s.reached:+6.1f}  {s.duration:.2f}  {s.skating:.2f} "
+            f"({s.skating_locked:.2f})"
+        )
 
     t0 = time.perf_counter()
     samples, _, _ = turns(ctx, config, speeds=args.speeds)
     seconds = time.perf_counter() - t0
     print(
         f"\ncommanded turns ({seconds:.1f} s): command, reached deg, error, duration s [real range], "
-        "skating [real max], off-manifold frames"
+        "skating [real max], with the feet locked (synthesize --foot-lock), off-manifold frames"
     )
-    ok_heading = ok_duration = ok_skating = 0
+    ok_heading = ok_duration = ok_skating = ok_locked = 0
     for s in samples:
         cls = speed_class(real, s.speed)
         d_lo, d_hi = min(c.duration for c in cls), max(c.duration for c in cls)
@@ -96,14 +108,15 @@ def main() -> None:
         ok_heading += abs(s.error) <= 10
         ok_duration += d_lo <= s.duration <= d_hi
         ok_skating += s.skating <= sk
+        ok_locked += s.skating_locked <= sk
         print(
             f"  {s.name:16s} {s.reached:+7.1f} {s.error:+7.1f}  {s.duration:.2f} [{d_lo:.2f}-{d_hi:.2f}]"
-            f"  {s.skating:.2f} [{sk:.2f}]  {s.off_manifold}"
+            f"  {s.skating:.2f} [{sk:.2f}]  {s.skating_locked:.2f}  {s.off_manifold}"
         )
     n = len(samples)
     print(
         f"  heading within 10 deg: {ok_heading}/{n}; duration in the real range: {ok_duration}/{n}; "
-        f"skating no worse than the real turns': {ok_skating}/{n}"
+        f"skating no worse than the real turns': {ok_skating}/{n} ({ok_locked}/{n} with the feet locked)"
     )
     print(f"  mean |error| {np.mean([abs(s.error) for s in samples]):.1f} deg")
 
@@ -138,7 +151,7 @@ def main() -> None:
         settle = "never" if g.settle is None else f"{g.settle:.2f} s"
         print(
             f"  {g.start:g} -> {g.end:g} m/s: within 10% after {settle}, off-manifold {g.off_manifold}, "
-            f"skating {g.skating:.2f} [real max {top:.2f}]"
+            f"skating {g.skating:.2f} [real max {top:.2f}], with the feet locked {g.skating_locked:.2f}"
         )
 
     if args.figures is not None:

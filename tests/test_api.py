@@ -155,6 +155,26 @@ def test_write_bvh_round_trips(run: mm.Run, tmp_path: Path) -> None:
         run.to_motion(frames, 2)
 
 
+def test_foot_lock_on_export_moves_only_the_legs(run: mm.Run, tmp_path: Path) -> None:
+    crowd = run.controller(starts=["07_04@0.3"])
+    frames = [crowd.frame, *crowd.run(240)]
+    plain, locked = run.to_motion(frames), run.to_motion(frames, foot_lock=True)
+    np.testing.assert_array_equal(locked.root_positions, plain.root_positions)
+    head = run.skeleton.index("head")
+    p0, p1 = plain.joint_positions(), locked.joint_positions()
+    np.testing.assert_allclose(p1[:, head], p0[:, head], atol=1e-12)
+    feet = [run.skeleton.index(n) for n in ("lfoot", "rfoot")]
+    assert np.abs(p1[:, feet] - p0[:, feet]).max() > 1e-3
+    out = run.write_bvh(tmp_path / "locked.bvh", frames, foot_lock=True)
+    np.testing.assert_allclose(read_bvh(out).joint_positions(), p1, atol=1e-4)
+    rec = mm.Recording(run)
+    for f in frames:
+        rec.add(f)
+    np.testing.assert_allclose(rec.to_motion(foot_lock=True).joint_positions(), p1, atol=1e-4)
+    with pytest.raises(mm.MotionManifoldError, match="foot_lock must be True or False"):
+        run.to_motion(frames, foot_lock="yes")  # type: ignore[arg-type]
+
+
 def test_bad_arguments_get_one_line_errors(run: mm.Run) -> None:
     for starts, words in [
         ([], "starts is empty"),
@@ -340,9 +360,14 @@ def test_set_turn_and_set_heading_steer_towards_a_goal(turning_run: Path) -> Non
     crowd.set_turn(90, speed=1.2)
     goal = crowd.driver.goal
     assert goal == pytest.approx([np.pi / 2, 1.0 + np.pi / 2])
+    assert crowd.commanded_headings() == pytest.approx([90.0, np.degrees(1.0) + 90.0])
     assert crowd.commands() == ["speed=1.2,turn=90"] * 2
     crowd.set_heading([-45, None], characters=[0, 1])
     assert crowd.driver.goal[0] == pytest.approx(-np.pi / 4) and np.isnan(crowd.driver.goal[1])
+    assert crowd.commanded_headings()[0] == pytest.approx(-45.0) and np.isnan(crowd.commanded_headings()[1])
+    crowd.set_heading(270, characters=0)  # wrapped to [-180, 180)
+    assert crowd.commanded_headings()[0] == pytest.approx(-90.0)
+    crowd.set_heading(-45, characters=0)
     # no speed given: the speed commanded before (1.2) stays
     assert crowd.commanded()[0] == pytest.approx(1.2)
     frames = frames_of(crowd, 30)
@@ -374,5 +399,8 @@ def test_stop_comes_to_a_stand_and_is_refused_without_stopping_trials(
     assert crowd.commands() == ["", "stop"] and crowd.commanded()[1] == 0.0
     frames = frames_of(crowd, 20)
     assert all(np.isfinite(f.root).all() for f in frames)
+    # a stopped character has no speed to keep: a turn must say how fast it walks on
+    with pytest.raises(mm.MotionManifoldError, match=r"character 1 has stopped; give a 'speed'"):
+        crowd.set_heading(90, characters=1)
     with pytest.raises(mm.MotionManifoldError, match="no training trial stops"):
         mm.load(turning_run).controller(starts=["16_16@0.3"]).stop()

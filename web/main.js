@@ -6,6 +6,9 @@ import { SpeedHistory, SpeedPlot } from "./plot.js";
 import { View, colourOf } from "./scene.js";
 
 const KEY_STEP = 0.05; // m/s per ArrowUp / ArrowDown
+const KEY_TURN = 45; // degrees per ArrowLeft / ArrowRight
+const BUTTON_TURN = 90; // degrees per turn button
+const PROTOCOL_VERSION = 2;
 const SPEED_INTERVAL_MS = 50; // at most 20 speed commands a second: the server allows about 30
 const STATUS_MS = 4000; // how long a message stays in the status line
 const RATE_WINDOW_MS = 2000; // the received frame rate is measured over this long
@@ -17,12 +20,22 @@ const ui = {
   measured: $("measured"),
   variance: $("variance"),
   following: $("following"),
+  heading: $("heading"),
+  headingGoal: $("heading-goal"),
   fps: $("fps"),
   bytes: $("bytes"),
   slider: $("speed-slider"),
   speedValue: $("speed-value"),
   trials: $("trials"),
   release: $("release"),
+  steer: $("steer"),
+  turnLeft: $("turn-left"),
+  turnRight: $("turn-right"),
+  stop: $("stop"),
+  headingForm: $("heading-form"),
+  headingInput: $("heading-input"),
+  headingGo: $("heading-go"),
+  steerHint: $("steer-hint"),
   pause: $("pause"),
   reset: $("reset"),
   add: $("add"),
@@ -36,15 +49,17 @@ window.mm = {
   frames: 0,
   characters: 0,
   selected: null,
-  last: { measured: null, commanded: null, variance: null },
+  last: { measured: null, commanded: null, variance: null, heading: null },
   connected: false,
 };
+const NO_RECORD = { measured: null, commanded: null, variance: null, heading: null };
 
 const state = {
   hello: null,
   paused: false,
   selected: null,
   following: new Map(), // id -> what it follows, from the latest state message
+  goals: new Map(), // id -> its commanded heading (degrees) or null, from the latest state message
   frame: null, // the most recent binary frame, parsed
   fresh: false, // a frame arrived since the last render
   histories: new Map(), // id -> SpeedHistory
@@ -103,6 +118,8 @@ function handleMessage(message) {
       state.paused = Boolean(message.paused);
       ui.pause.textContent = state.paused ? "Resume" : "Pause";
       state.following = new Map((message.characters ?? []).map((c) => [c.id, c.following ?? "—"]));
+      state.goals = new Map((message.characters ?? []).map((c) => [c.id, c.heading ?? null]));
+      updateGoal();
       refreshCharacterList(state.following.keys());
       enableControls();
       break;
@@ -116,12 +133,22 @@ function handleMessage(message) {
 }
 
 function handleHello(hello) {
-  if (hello.version !== 1) console.warn(`motionmanifold: protocol version ${hello.version}, this page speaks 1`);
+  if (hello.version !== PROTOCOL_VERSION) {
+    console.warn(`motionmanifold: protocol version ${hello.version}, this page speaks ${PROTOCOL_VERSION}`);
+  }
   state.hello = hello;
   state.frame = null;
   state.firstArrival = Infinity;
   state.histories.clear();
   state.following.clear();
+  state.goals.clear();
+  updateGoal();
+  // Turning and stopping are offered only where the run's trials turn / stop.
+  const turns = hello.turns === true;
+  const stops = hello.stops === true;
+  ui.steer.hidden = !(turns || stops);
+  for (const element of [ui.turnLeft, ui.turnRight, ui.headingForm, ui.steerHint]) element.hidden = !turns;
+  ui.stop.hidden = !stops;
   view?.setSkeleton(hello.joint_names, hello.parents);
 
   const [lo, hi] = hello.speed_range;
@@ -170,7 +197,14 @@ function handleFrame(buffer) {
   mm.frames++;
   mm.characters = frame.characters.length;
   const selected = frame.characters.find((c) => c.id === state.selected);
-  if (selected) mm.last = { measured: selected.measured, commanded: selected.commanded, variance: selected.variance };
+  if (selected) {
+    mm.last = {
+      measured: selected.measured,
+      commanded: selected.commanded,
+      variance: selected.variance,
+      heading: selected.heading,
+    };
+  }
 }
 
 // ---- the character list and the selection ----------------------------------------------------
@@ -205,7 +239,7 @@ function refreshCharacterList(idsIterable) {
 function select(id) {
   state.selected = id;
   window.mm.selected = id;
-  window.mm.last = { measured: null, commanded: null, variance: null };
+  window.mm.last = { ...NO_RECORD };
   const colour = id === null ? null : colourOf(id);
   plot.colour = colour ?? "#e0e0e0";
   document.documentElement.style.setProperty("--plot-colour", colour ?? "#e0e0e0");
@@ -214,6 +248,7 @@ function select(id) {
   const speed = record?.commanded ?? record?.measured;
   if (speed != null && state.hello) setSlider(speed);
   state.listKey = ""; // the highlight moved
+  updateGoal();
   enableControls();
 }
 
@@ -230,7 +265,10 @@ function enableControls() {
   const live = window.mm.connected && state.hello !== null;
   const hasTarget = live && state.selected !== null;
   ui.slider.disabled = !hasTarget;
-  for (const button of [ui.release, ui.save, ui.remove, ...ui.trials.children]) button.disabled = !hasTarget;
+  const steering = [ui.turnLeft, ui.turnRight, ui.stop, ui.headingInput, ui.headingGo];
+  for (const button of [ui.release, ui.save, ui.remove, ...steering, ...ui.trials.children]) {
+    button.disabled = !hasTarget;
+  }
   for (const button of [ui.pause, ui.reset, ui.add]) button.disabled = !live;
 }
 
@@ -263,8 +301,21 @@ ui.slider.addEventListener("input", () => {
   commandSpeed();
 });
 
+// A turn or heading keeps the speed commanded now; a character that stopped has none (0 m/s), so
+// it walks on at the slider's speed.
+function steerSpeed() {
+  const record = state.frame?.characters.find((c) => c.id === state.selected);
+  return record?.commanded === 0 ? Number(ui.slider.value) : null;
+}
+
+function turn(degrees) {
+  if (state.selected !== null && state.hello?.turns) send(messages.turn(state.selected, degrees, steerSpeed()));
+}
+
 window.addEventListener("keydown", (event) => {
-  if (event.key !== "ArrowUp" && event.key !== "ArrowDown") return;
+  const speedKey = event.key === "ArrowUp" || event.key === "ArrowDown";
+  const turnKey = event.key === "ArrowLeft" || event.key === "ArrowRight";
+  if (!speedKey && !turnKey) return;
   const target = event.target;
   const typing =
     target.isContentEditable ||
@@ -272,10 +323,39 @@ window.addEventListener("keydown", (event) => {
     target.tagName === "SELECT" ||
     (target.tagName === "INPUT" && target.type !== "range" && target.type !== "button");
   if (typing || !state.hello || ui.slider.disabled) return;
+  if (turnKey) {
+    if (!state.hello.turns) return; // the slider's own left / right steps stay where the run cannot turn
+    // Also on the focused slider, whose own left / right step this replaces; a held key turns once.
+    event.preventDefault();
+    if (!event.repeat) turn(event.key === "ArrowLeft" ? KEY_TURN : -KEY_TURN);
+    return;
+  }
   // Also on the focused slider, whose own arrow step (0.01) this replaces.
   event.preventDefault();
   setSlider(Number(ui.slider.value) + (event.key === "ArrowUp" ? KEY_STEP : -KEY_STEP));
   commandSpeed();
+});
+
+ui.turnLeft.addEventListener("click", () => turn(BUTTON_TURN));
+ui.turnRight.addEventListener("click", () => turn(-BUTTON_TURN));
+
+ui.stop.addEventListener("click", () => {
+  if (state.selected !== null) send(messages.stop(state.selected));
+});
+
+function commandHeading() {
+  if (state.selected === null || !state.hello?.turns) return;
+  const degrees = Number(ui.headingInput.value);
+  if (ui.headingInput.value.trim() === "" || !Number.isFinite(degrees)) {
+    showMessage("heading: give an angle in degrees", true);
+    return;
+  }
+  send(messages.heading(state.selected, degrees, steerSpeed()));
+}
+
+ui.headingGo.addEventListener("click", commandHeading);
+ui.headingInput.addEventListener("keydown", (event) => {
+  if (event.key === "Enter") commandHeading();
 });
 
 ui.trials.addEventListener("click", (event) => {
@@ -322,12 +402,25 @@ function formatSpeed(v) {
   return v === null ? "—" : v.toFixed(2);
 }
 
+// Degrees in [-180, 180), rounded: 0 is the start direction, + is to the left.
+function formatDegrees(degrees) {
+  const wrapped = ((((degrees + 180) % 360) + 360) % 360) - 180;
+  return String(Math.round(wrapped));
+}
+
 function updateReadout() {
   const record = state.frame?.characters.find((c) => c.id === state.selected);
   ui.commanded.textContent = formatSpeed(record?.commanded ?? null);
   ui.measured.textContent = formatSpeed(record?.measured ?? null);
   ui.variance.textContent = record?.variance == null ? "—" : record.variance.toPrecision(3);
+  ui.heading.textContent = Number.isFinite(record?.heading) ? formatDegrees((record.heading * 180) / Math.PI) : "—";
   ui.bytes.textContent = state.frame ? String(state.frame.bytes) : "0";
+}
+
+// The commanded heading changes only with a command, so it comes from the state messages.
+function updateGoal() {
+  const goal = state.goals.get(state.selected) ?? null;
+  ui.headingGoal.textContent = goal === null ? "—" : `${formatDegrees(goal)}°`;
 }
 
 let lastRender = performance.now();

@@ -41,16 +41,26 @@ function finiteOrNull(x) {
   return Number.isFinite(x) ? x : null;
 }
 
-// Client -> server messages.
+// Client -> server messages. Turn and heading take degrees (a turn relative to the heading now,
+// an absolute heading from the start direction; + is to the left, counter-clockwise from above)
+// and an optional speed in m/s (left out: the speed commanded now); the hello's `turns` and `stops`
+// say whether the run can follow them.
 export const messages = {
   speed: (character, value) => ({ type: "speed", character, value }),
   target: (character, trial) => ({ type: "target", character, trial }),
+  turn: (character, degrees, speed = null) => withSpeed({ type: "turn", character, degrees }, speed),
+  heading: (character, degrees, speed = null) => withSpeed({ type: "heading", character, degrees }, speed),
+  stop: (character) => ({ type: "stop", character }),
   pause: () => ({ type: "pause" }),
   resume: () => ({ type: "resume" }),
   reset: () => ({ type: "reset" }),
   add: () => ({ type: "add" }),
   remove: (character) => ({ type: "remove", character }),
 };
+
+function withSpeed(message, speed) {
+  return speed === null || speed === undefined ? message : { ...message, speed };
+}
 
 export function socketUrl(loc = window.location) {
   return `${loc.protocol === "https:" ? "wss:" : "ws:"}//${loc.host}/ws`;

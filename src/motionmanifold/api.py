@@ -38,9 +38,11 @@ from .control.driver import (
 from .control.heading import HeadingTarget
 from .control.schedule import Start, parse_start
 from .control.speed import SpeedConfig, SpeedTarget
+from .control.styles import STOP, TURN, VEER, of_kind
 from .devices import check_device
 from .dynamics.run import load_trained
 from .errors import MotionManifoldError
+from .features.footlock import foot_lock as lock_feet
 from .features.pose import HEIGHT, ROOT_COLUMNS, RootStart, advance_root, pose_rotations
 from .mocap.bvh import write_bvh
 from .mocap.kinematics import forward_kinematics
@@ -168,6 +170,17 @@ class Run:
     def recipe(self) -> str:
         return self.ctx.recipe
 
+    @property
+    def can_turn(self) -> bool:
+        """Whether some training trial turns or veers: what :meth:`Crowd.set_turn` and
+        :meth:`Crowd.set_heading` follow (CMU subject 16 has such trials, subject 07 none)."""
+        return bool(of_kind(self.ctx.styles, (TURN, VEER)))
+
+    @property
+    def can_stop(self) -> bool:
+        """Whether some training trial stops: what :meth:`Crowd.stop` follows (subject 16)."""
+        return bool(of_kind(self.ctx.styles, (STOP,)))
+
     def controller(
         self,
         starts: Sequence[str],
@@ -198,8 +211,11 @@ class Run:
         parsed = [parse_start(s) for s in starts]
         return Crowd(self, parsed, default, speed, precision, compile, positions, headings)
 
-    def to_motion(self, frames: Sequence[Frame], character: int = 0, name: str = "synthesis") -> Motion:
-        """One character's frames as a Motion on the source skeleton, placed where the frames are."""
+    def to_motion(
+        self, frames: Sequence[Frame], character: int = 0, name: str = "synthesis", foot_lock: bool = False
+    ) -> Motion:
+        """One character's frames as a Motion on the source skeleton, placed where the frames are;
+        ``foot_lock``: with its standing feet locked by IK (``synthesize --foot-lock``)."""
         if not frames:
             raise MotionManifoldError("to_motion: no frames")
         if not _is_int(character) or not 0 <= character < frames[0].batch:
@@ -211,12 +227,14 @@ class Run:
             float(first.root[character, 0]), float(first.root[character, 2]), float(first.heading[character])
         )
         poses = np.stack([fr.pose[character] for fr in frames])
-        return self.frames.decode(poses, start, name)
+        return _locked(self.frames.decode(poses, start, name), foot_lock)
 
-    def write_bvh(self, path: str | Path, frames: Sequence[Frame], character: int = 0) -> Path:
+    def write_bvh(
+        self, path: str | Path, frames: Sequence[Frame], character: int = 0, foot_lock: bool = False
+    ) -> Path:
         """One character's frames as a BVH file (atomically written) on the source skeleton."""
         out = _bvh_path(path)
-        write_bvh(self.to_motion(frames, character, out.stem), out)
+        write_bvh(self.to_motion(frames, character, out.stem, foot_lock), out)
         return out
 
 
@@ -351,6 +369,10 @@ class Crowd:
             if not (_is_real(a) and math.isfinite(a)):  # type: ignore[arg-type]
                 raise MotionManifoldError(f"{what}: {a!r} is not an angle in degrees")
             v = float(speed) if speed is not None else self.driver.commanded_speed(b)
+            if v == 0.0:  # stopped (StopCommand): there is no speed to keep
+                raise MotionManifoldError(
+                    f"{what}: character {b} has stopped; give a 'speed' (m/s) to walk on"
+                )
             held = SpeedTarget.hold(v) if math.isfinite(v) else None
             try:
                 if what == "set_turn":
@@ -479,6 +501,13 @@ class Crowd:
         """(B,) each character's commanded speed now (m/s; NaN where not under a speed command)."""
         return self.driver.commanded_speeds()
 
+    def commanded_headings(self) -> Array:
+        """(B,) each character's goal heading now (degrees in [-180, 180), 0 = +z, + left; NaN
+        where it has none): a turn's or a heading command's, and on data that turns a speed
+        command's, which keeps the heading it starts with."""
+        goal = self.driver.goal
+        return np.where(np.isfinite(goal), (np.degrees(np.nan_to_num(goal)) + 180.0) % 360.0 - 180.0, np.nan)
+
     def commands(self) -> list[str]:
         """What each character follows now ("" for default control)."""
         return [self.driver.label(b) for b in range(self.batch)]
@@ -553,18 +582,26 @@ class Recording:
         out._pose, out._place = self._pose.copy(), self._place.copy()
         return out
 
-    def to_motion(self) -> Motion:
-        """The kept frames as a Motion on the source skeleton, placed where they were."""
+    def to_motion(self, foot_lock: bool = False) -> Motion:
+        """The kept frames as a Motion on the source skeleton, placed where they were (``foot_lock``
+        as for :meth:`Run.to_motion`)."""
         if len(self) == 0:
             raise MotionManifoldError(f"{self.name}: nothing recorded")
         poses, place = self._ordered()
-        return self._run.frames.decode(poses, RootStart(*(float(v) for v in place[0])), self.name)
+        motion = self._run.frames.decode(poses, RootStart(*(float(v) for v in place[0])), self.name)
+        return _locked(motion, foot_lock)
 
-    def write_bvh(self, path: str | Path) -> Path:
+    def write_bvh(self, path: str | Path, foot_lock: bool = False) -> Path:
         """The kept frames as a BVH file (atomically written)."""
         out = _bvh_path(path)
-        write_bvh(self.to_motion(), out)
+        write_bvh(self.to_motion(foot_lock), out)
         return out
+
+
+def _locked(motion: Motion, foot_lock: object) -> Motion:
+    if not isinstance(foot_lock, bool):
+        raise MotionManifoldError(f"foot_lock must be True or False, got {foot_lock!r}")
+    return lock_feet(motion) if foot_lock else motion
 
 
 def _bvh_path(path: str | Path) -> Path:

@@ -410,6 +410,13 @@ def synthesize(
             "expect a worse gait)."
         ),
     ] = False,
+    foot_lock: Annotated[
+        bool,
+        typer.Option(
+            help="Beyond the paper: lock the feet that stand on the ground (two-bone IK of the legs; "
+            "root and latent path unchanged) in the BVH and animation written."
+        ),
+    ] = False,
     recipe: RecipeOpt = DEFAULT_RECIPE,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
 ) -> None:
@@ -418,6 +425,7 @@ def synthesize(
     from .control.schedule import parse_control, parse_start
     from .control.speed import SpeedConfig
     from .control.synthesis import SynthesisConfig
+    from .features.footlock import FootLockConfig
 
     _check_device(device)
     synthesis = SynthesisConfig(
@@ -436,12 +444,15 @@ def synthesize(
         gif=gif,
         json=json_out,
         device=device,
+        foot_lock=FootLockConfig() if foot_lock else None,
     )
     r = synthesize_run(opts)
     typer.echo(
         f"wrote {output}: {r.frames} frames ({r.seconds:.1f} s), forward speed {r.forward_speed:.2f} m/s, "
         f"stride {_fmt(r.stride_length, 2)} m / {_fmt(r.stride_period, 2)} s, "
-        f"{r.off_manifold} frames off the manifold, walking for {r.stable_frames} frames"
+        f"{r.off_manifold} frames off the manifold, walking for {r.stable_frames} frames, "
+        f"foot skating {_fmt(r.foot_skating, 2)}"
+        + (f" ({_fmt(r.foot_skating_unlocked, 2)} before the foot lock)" if opts.foot_lock else "")
         + (
             f"; commanded {r.commanded_speed:.2f} m/s at the end, "
             f"walked {r.walked_speed:.2f} m/s over the last 10 s"

@@ -4,6 +4,7 @@ rows of the trials that turn (the mechanics, on a tiny model of five subject-16 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from itertools import pairwise
 from pathlib import Path
 
@@ -118,6 +119,34 @@ def test_a_turn_follows_the_turning_rows_of_a_trial_to_that_side(turning: Traine
     driver.step()
     assert driver.turning[0] == -1 and np.isfinite(driver.blend_speed[0])
     assert driver.commanded_speeds() == pytest.approx([1.2, 1.2, 1.2])
+
+
+def test_a_turn_follows_the_trial_whose_decoded_turn_fits_the_error(turning: TrainedDynamics) -> None:
+    ctx = SynthesisContext.for_trained(turning)
+    # the GP mean's turn along each trial: the sign of every real turn, near its size
+    for k, s in enumerate(ctx.styles):
+        if s.kind == TURN:
+            assert np.sign(ctx.decoded_turns[k]) == np.sign(s.turn)
+            assert abs(ctx.decoded_turns[k] - s.turn) < 45
+    # pretend the first four trials are left turns at 1.0, 1.1, 1.6 and 1.0 m/s that decode to
+    # 60, 88, 90 and 120 degrees
+    base = ctx.styles
+    speeds, turns = (1.0, 1.1, 1.6, 1.0), (60.0, 88.0, 90.0, 120.0)
+    ctx.__dict__["styles"] = (
+        *(replace(s, kind=TURN, turn=90.0, speed=v) for s, v in zip(base[:4], speeds, strict=True)),
+        *base[4:],
+    )
+    ctx.__dict__["decoded_turns"] = np.array([*turns, *([0.0] * (len(base) - 4))])
+    hist = ctx.history(Start("16_16", 0.3))[None]
+    driver = Driver(ctx, hist, start_tracks=[ctx.track_index("16_16")])
+    # 90 degrees at 1.0 m/s: 88 (1.1 m/s), not 90 (1.6 m/s: outside the 30% band)
+    assert driver._turn_trial([0, 1, 2, 3], 1.0, math.radians(90)) == 1
+    assert driver._turn_trial([0, 1, 2, 3], 1.0, math.radians(115)) == 3
+    assert driver._turn_trial([0, 1, 2, 3], 1.6, math.radians(90)) == 2  # the only one near 1.6
+    by_speed = Driver(ctx, hist, start_tracks=[0], heading=HeadingConfig(choose="speed"))
+    assert by_speed._turn_trial([0, 1, 2, 3], 1.0, math.radians(90)) == 0  # the first of the nearest
+    with pytest.raises(MotionManifoldError, match="choose"):
+        HeadingConfig(choose="nearest")
 
 
 def test_a_small_error_veers_and_a_hold_keeps_the_goal(turning: TrainedDynamics) -> None:

@@ -56,6 +56,27 @@ def test_synthesize_writes_bvh_gif_and_json(trained_run: Path, tmp_path: Path) -
         assert im.n_frames == 60  # 60 Hz -> 30 fps
 
 
+def test_synthesize_foot_lock_writes_locked_feet_and_says_so(trained_run: Path, tmp_path: Path) -> None:
+    raw, locked = tmp_path / "raw.bvh", tmp_path / "locked.bvh"
+    js = tmp_path / "locked.json"
+    args = ("synthesize", str(trained_run), "--start", "07_04@0.3", "--frames", "240")
+    r0 = cli(*args, "-o", str(raw))
+    r1 = cli(*args, "--foot-lock", "-o", str(locked), "--json", str(js))
+    assert r0.returncode == 0 and r1.returncode == 0, r0.stderr + r1.stderr
+    assert "before the foot lock" in r1.stdout and "before the foot lock" not in r0.stdout
+    record = json.loads(js.read_text())
+    assert record["config"]["foot_lock"]["height"] > 0
+    summary = record["summary"]
+    assert summary["foot_skating"] <= summary["foot_skating_unlocked"]
+    # the same synthesis: the root is untouched, only the legs differ
+    _, p0, _ = read_independent(raw)
+    _, p1, _ = read_independent(locked)
+    np.testing.assert_allclose(p1["root"], p0["root"], atol=1e-6)
+    np.testing.assert_allclose(p1["head"], p0["head"], atol=1e-4)
+    moved = max(float(np.abs(p1[n] - p0[n]).max()) for n in ("lfoot", "rfoot"))
+    assert moved > 1e-3  # the lock did something on this shuffling model
+
+
 def test_synthesize_held_and_open_ended_control_by_the_paper_recipe(
     trained_run: Path, tmp_path: Path
 ) -> None:

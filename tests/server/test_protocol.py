@@ -10,13 +10,17 @@ import pytest
 
 from motionmanifold.server.protocol import (
     HEADER_BYTES,
+    TYPES,
     AddMessage,
+    HeadingMessage,
     ProtocolError,
     RateLimit,
     RemoveMessage,
     SceneMessage,
     SpeedMessage,
+    StopMessage,
     TargetMessage,
+    TurnMessage,
     character_bytes,
     decode_frame,
     encode_frame,
@@ -44,6 +48,29 @@ def test_good_messages_parse() -> None:
         assert parse({"type": action}) == SceneMessage(action)
 
 
+def test_turn_heading_and_stop_parse() -> None:
+    assert parse({"type": "turn", "character": 0, "degrees": 90}) == TurnMessage(0, 90.0, None)
+    assert parse({"type": "turn", "character": 1, "degrees": -45.5}) == TurnMessage(1, -45.5, None)
+    assert parse({"type": "turn", "character": 0, "degrees": 360}) == TurnMessage(0, 360.0, None)
+    assert parse({"type": "turn", "character": 0, "degrees": -360}) == TurnMessage(0, -360.0, None)
+    assert parse({"type": "turn", "character": 0, "degrees": 0}) == TurnMessage(0, 0.0, None)
+    turn = parse({"type": "turn", "character": 2, "degrees": 90, "speed": 1.5})
+    assert turn == TurnMessage(2, 90.0, 1.5) and isinstance(turn.degrees, float)  # type: ignore[attr-defined]
+    assert parse({"type": "turn", "character": 2, "degrees": 90, "speed": None}) == TurnMessage(2, 90.0, None)
+    assert parse({"type": "turn", "character": 0, "degrees": 10, "speed": 1}) == TurnMessage(0, 10.0, 1.0)
+    # an absolute heading may be any finite angle (720 is 0 again): only a turn is capped
+    assert parse({"type": "heading", "character": 0, "degrees": -45}) == HeadingMessage(0, -45.0, None)
+    assert parse({"type": "heading", "character": 0, "degrees": 720}) == HeadingMessage(0, 720.0, None)
+    assert parse({"type": "heading", "character": 3, "degrees": 180, "speed": 0.9}) == HeadingMessage(
+        3, 180.0, 0.9
+    )
+    assert parse({"type": "stop", "character": 4}) == StopMessage(4)
+    # fields a message does not use are ignored, as for the other messages
+    assert parse({"type": "stop", "character": 4, "degrees": "x", "speed": 99}) == StopMessage(4)
+    for kind in ("turn", "heading", "stop"):
+        assert kind in TYPES
+
+
 @pytest.mark.parametrize(
     ("msg", "error"),
     [
@@ -64,6 +91,43 @@ def test_good_messages_parse() -> None:
         ({"type": "add", "trial": 7}, "no trial"),
         ({"type": "remove"}, "'character'"),
         ({"type": "add", "pad": "x" * 2000}, "too long"),
+        # turn: an angle in degrees, at most one full turn, and an optional speed in the range
+        ({"type": "turn", "character": 0}, "turn needs a numeric 'degrees'"),
+        ({"type": "turn", "character": 0, "degrees": None}, "turn needs a numeric 'degrees'"),
+        ({"type": "turn", "character": 0, "degrees": "left"}, "turn needs a numeric 'degrees'"),
+        ({"type": "turn", "character": 0, "degrees": True}, "turn needs a numeric 'degrees'"),
+        ({"type": "turn", "character": 0, "degrees": [90]}, "turn needs a numeric 'degrees'"),
+        ('{"type": "turn", "character": 0, "degrees": NaN}', "turn needs a numeric 'degrees'"),
+        ('{"type": "turn", "character": 0, "degrees": Infinity}', "turn needs a numeric 'degrees'"),
+        ('{"type": "turn", "character": 0, "degrees": 1e999}', "turn needs a numeric 'degrees'"),
+        ('{"type": "turn", "character": 0, "degrees": 1' + "0" * 400 + "}", "turn needs a numeric"),
+        ({"type": "turn", "character": 0, "degrees": 360.5}, "more than one full turn"),
+        ({"type": "turn", "character": 0, "degrees": -720}, "more than one full turn"),
+        ({"type": "turn", "character": 0, "degrees": 90, "speed": 5.0}, r"turn 'speed' 5 m/s is outside"),
+        ({"type": "turn", "character": 0, "degrees": 90, "speed": 0.5}, r"outside the trials' speeds 0\.90"),
+        ({"type": "turn", "character": 0, "degrees": 90, "speed": "fast"}, "turn 'speed' must be a number"),
+        ({"type": "turn", "character": 0, "degrees": 90, "speed": False}, "turn 'speed' must be a number"),
+        ('{"type": "turn", "character": 0, "degrees": 90, "speed": NaN}', "turn 'speed' must be a number"),
+        ({"type": "turn", "degrees": 90}, "'character'"),
+        ({"type": "turn", "character": -1, "degrees": 90}, "'character'"),
+        ({"type": "turn", "character": 1.5, "degrees": 90}, "'character'"),
+        # heading: a finite angle in degrees and an optional speed in the range
+        ({"type": "heading", "character": 0}, "heading needs a numeric 'degrees'"),
+        ({"type": "heading", "character": 0, "degrees": "north"}, "heading needs a numeric 'degrees'"),
+        ({"type": "heading", "character": 0, "degrees": False}, "heading needs a numeric 'degrees'"),
+        ('{"type": "heading", "character": 0, "degrees": -Infinity}', "heading needs a numeric 'degrees'"),
+        (
+            {"type": "heading", "character": 0, "degrees": 0, "speed": 2.5},
+            r"heading 'speed' 2\.5 m/s is outside",
+        ),
+        ({"type": "heading", "character": 0, "degrees": 0, "speed": {}}, "heading 'speed' must be a number"),
+        ({"type": "heading", "character": "0", "degrees": 0}, "'character'"),
+        # stop: a character
+        ({"type": "stop"}, "'character'"),
+        ({"type": "stop", "character": None}, "'character'"),
+        ({"type": "stop", "character": True}, "'character'"),
+        ({"type": "stop", "character": 2**31}, "'character'"),
+        ({"type": "Stop", "character": 0}, "unknown message type"),
     ],
 )
 def test_bad_messages_are_refused_in_one_line(msg: object, error: str) -> None:

@@ -15,37 +15,12 @@ import numpy as np
 import pytest
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
+from wire import hello, is_frame, of_type, until
 
 from motionmanifold.mocap.bvh import read_bvh
 from motionmanifold.server.protocol import decode_frame
 
 Start = Callable[..., Any]
-
-
-def hello(ws: ClientConnection) -> dict[str, object]:
-    msg = json.loads(ws.recv(timeout=20))
-    assert msg["type"] == "hello"
-    return msg  # type: ignore[no-any-return]
-
-
-def until(ws: ClientConnection, want: Callable[[object], bool], timeout: float = 10.0) -> object:
-    """The first message (a dict for text, (number, records) for a frame) that ``want`` accepts."""
-    deadline = time.monotonic() + timeout
-    while True:
-        left = deadline - time.monotonic()
-        assert left > 0, "timed out waiting for a message"
-        raw = ws.recv(timeout=left)
-        msg = json.loads(raw) if isinstance(raw, str) else decode_frame(raw)
-        if want(msg):
-            return msg
-
-
-def is_frame(msg: object) -> bool:
-    return isinstance(msg, tuple)
-
-
-def of_type(kind: str) -> Callable[[object], bool]:
-    return lambda m: isinstance(m, dict) and m.get("type") == kind
 
 
 def frames(ws: ClientConnection, n: int) -> list[tuple[int, np.ndarray]]:

@@ -18,6 +18,7 @@ from ..dynamics.streaming import StreamingDYN
 from ..dynamics.tracking import TrackTable
 from ..dynamics.train import median_step
 from ..errors import MotionManifoldError
+from ..features.pose import YAW_RATE
 from .phase import GaitPhases
 from .schedule import Start, start_row
 from .speed import SpeedMap
@@ -67,6 +68,19 @@ class SynthesisContext:
         f = self.latent.frames
         chosen = speed_trials(self.styles, f.speeds)
         return SpeedMap.of([f.speeds[k] for k in chosen], chosen)
+
+    @cached_property
+    def decoded_turns(self) -> Array:
+        """Each training trial's heading change (degrees, + left) as the GP mean decodes it along
+        the trial's latents: what following the trial's rows turns (the real turn may differ,
+        e.g. 16_18's 86 degrees decode to 68 on subject 16's d = 3 manifold)."""
+        f = self.latent.frames
+        with torch.inference_mode():
+            y = self.latent.decoder.decode_mean(torch.as_tensor(self.latent.X, device=self.device))
+        yaw = f.stats.unstandardize(y.cpu().numpy())[:, YAW_RATE]
+        b = f.bounds
+        # velocities describe how a frame was reached: a trial's first row turns nothing
+        return np.array([np.degrees(yaw[b[k] + 1 : b[k + 1]].sum() / f.fps) for k in range(len(b) - 1)])
 
     def track_index(self, name: str) -> int:
         if name not in self.track_names:

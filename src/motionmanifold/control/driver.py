@@ -447,9 +447,21 @@ class Driver:
             kinds = (TURN, VEER) if abs(e) >= sharp else (VEER, TURN)
             candidates = of_kind(styles, (kinds[0],), side_b) or of_kind(styles, (kinds[1],), side_b)
             if candidates:  # a side no trial turns to: walk straight on (the error stays)
-                self.turning[b] = nearest_in_speed(styles, candidates, self.commanded_speed(b))
+                self.turning[b] = self._turn_trial(candidates, self.commanded_speed(b), e)
         on = self.turning[c] >= 0
         return [int(b) for b in c[on]], [int(b) for b in c[~on]]
+
+    def _turn_trial(self, candidates: list[int], speed: float, error: float) -> int:
+        """The trial a turn follows (HeadingConfig.choose)."""
+        styles, cfg = self.ctx.styles, self.heading_cfg
+        nearest = nearest_in_speed(styles, candidates, speed)
+        # the veers that keep a heading stay nearest in speed: their small corrections are what
+        # holds a speed change on course (by the turn, 3 -> 1 m/s never settled: bench_turning)
+        if cfg.choose == "speed" or not math.isfinite(speed) or styles[nearest].kind != TURN:
+            return nearest
+        near = [k for k in candidates if abs(styles[k].speed - speed) <= cfg.band * speed] or [nearest]
+        turns = self.ctx.decoded_turns
+        return min(near, key=lambda k: abs(abs(float(turns[k])) - math.degrees(abs(error))))
 
     def _stops(self, chars: list[int]) -> list[int]:
         """Characters under a stop command, each given (once) the stopping trial nearest its

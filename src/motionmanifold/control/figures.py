@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MotionManifoldError
+from ..features.footlock import foot_lock
 from ..manifold.decoder import GPDecoder
 from ..mocap.kinematics import windowed_speed
 from ..viz.manifold_plot import variance_grid
@@ -36,6 +37,7 @@ class FigureOptions:
     reset_every: int = SynthesisConfig.reset_every
     speed_frames: int = 1080  # 18 s: a command from 2 s, a step (or a 4-s ramp) at 8 s
     speed_gif: bool = False  # also animate the step (speed_change.gif; ~20 s to write)
+    foot_lock: bool = True  # the animation's standing feet locked (features.footlock), as it says
 
 
 def speed_picks(ctx: SynthesisContext) -> tuple[str, str, str]:
@@ -143,6 +145,9 @@ def plot_speed_figure(ctx: SynthesisContext, path: Path, opts: FigureOptions = F
     gif = path.with_name("speed_change.gif")
     # 12 s around the step: from 2 s (the first command) to 14 s, the step at 8 s
     motion = to_motion(ctx, s, 0, "speed_change")
+    if opts.foot_lock:
+        motion = foot_lock(motion)
     lo, hi = round(2 * fps), min(motion.n_frames, round(14 * fps))
-    animate(motion.slice(lo, hi), gif, title=f"{plans[0][0]} (clock from 2 s: the step at 6 s)")
+    locked = ", feet locked" if opts.foot_lock else ""
+    animate(motion.slice(lo, hi), gif, title=f"{plans[0][0]} (clock from 2 s: the step at 6 s{locked})")
     return [path, gif]

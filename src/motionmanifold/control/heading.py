@@ -45,6 +45,11 @@ class HeadingConfig:
     # ``veer_pull`` for a veer, the small corrections that keep a heading (more slows speed changes)
     pull: float = 1.0
     veer_pull: float = 0.5
+    # which of the 90-degree turning trials (of the side) a turn follows: "speed", the one nearest
+    # the commanded speed; "turn", of those within ``band`` (relative) of it, the one whose turn,
+    # as the GP mean decodes it along the trial's latents, is nearest the error (veers: by speed)
+    choose: str = "turn"
+    band: float = 0.3
     # on data with turning trials, a speed command (and the hold of a straight trial) keeps the
     # heading it starts at, turning back with a veer when it drifts (False: the speed blend alone)
     keep: bool = True
@@ -58,6 +63,8 @@ class HeadingConfig:
             raise MotionManifoldError(
                 f"heading lead and entry must be >= 0 s and smoothing > 0 s, got {self}"
             )
+        if self.choose not in ("speed", "turn") or not self.band >= 0:
+            raise MotionManifoldError(f"heading choose must be speed or turn (band >= 0), got {self}")
         if not (0.0 <= self.pull <= 1.0 and 0.0 <= self.veer_pull <= 1.0):
             raise MotionManifoldError(f"heading pulls must be in [0, 1], got {self.pull}, {self.veer_pull}")
         if self.ahead < 1 or self.stall < 1:

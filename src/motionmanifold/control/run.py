@@ -11,7 +11,8 @@ import numpy as np
 
 from ..dynamics.run import load_trained
 from ..errors import MotionManifoldError
-from ..features.contacts import gait_stats
+from ..features.contacts import foot_skating, gait_stats
+from ..features.footlock import FootLockConfig, foot_lock
 from ..fileio import atomic_write_json
 from ..mocap.bvh import write_bvh
 from ..provenance import provenance
@@ -33,6 +34,8 @@ class SynthesizeOptions:
     gif: Path | None = None
     json: Path | None = None
     device: str = "cpu"
+    # beyond the paper: lock the feet that stand (features.footlock) in what is written; None: off
+    foot_lock: FootLockConfig | None = None
 
 
 @dataclass(frozen=True)
@@ -52,6 +55,10 @@ class SynthesisReport:
     # (degrees, + left, 0 the start direction, the heading unwrapped along the way); NaN without one
     commanded_heading: float = float("nan")
     heading: float = float("nan")
+    # foot skating (evaluation.metrics) of the motion written, and with --foot-lock of the motion
+    # before the feet were locked (NaN without it)
+    foot_skating: float = float("nan")
+    foot_skating_unlocked: float = float("nan")
 
 
 def synthesize_run(opts: SynthesizeOptions) -> SynthesisReport:
@@ -66,6 +73,10 @@ def synthesize_run(opts: SynthesizeOptions) -> SynthesisReport:
         print(f"warning: {warning}", file=sys.stderr)
     result = synthesize(ctx, [opts.start], [list(opts.schedule)], opts.synthesis)
     motion = to_motion(ctx, result, 0, opts.output.stem)
+    unlocked = float("nan")
+    if opts.foot_lock is not None:
+        unlocked = foot_skating(motion)
+        motion = foot_lock(motion, opts.foot_lock)
     write_bvh(motion, opts.output)
     if opts.gif is not None:
         from ..viz.animation import animate
@@ -82,6 +93,8 @@ def synthesize_run(opts: SynthesizeOptions) -> SynthesisReport:
         stride_period=gait.stride_period,
         off_manifold=int(result.off_manifold[0].sum()),
         stable_frames=int(result.stable_frames[0]),
+        foot_skating=foot_skating(motion),
+        foot_skating_unlocked=unlocked,
     )
     commanded = result.speed_command[0] if result.speed_command is not None else np.full(1, np.nan)
     if np.isfinite(commanded[-1]):
@@ -139,6 +152,7 @@ def record(
             "default": opts.synthesis.default,
             "variant": opts.variant,
             "recipe": opts.recipe,
+            "foot_lock": None if opts.foot_lock is None else vars(opts.foot_lock),
         },
         "summary": {
             k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in vars(report).items()

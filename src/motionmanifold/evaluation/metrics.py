@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..features.contacts import CMU_FEET, foot_contacts
+from ..features.contacts import foot_skating as foot_skating  # re-exported: defined beside the contacts
 from ..mocap.motion import Motion
 
 Array = NDArray[np.float64]
@@ -34,23 +34,6 @@ class MotionQuality:
 
     def as_dict(self) -> dict[str, float]:
         return {"foot_skating": self.foot_skating, "jerk": self.jerk}
-
-
-def foot_skating(motion: Motion, height: float = 0.05, speed: float = 0.5) -> float:
-    pos = motion.joint_positions()
-    fc = foot_contacts(pos, motion.skeleton, motion.fps)
-    low_pairs = 0
-    sliding = 0
-    for foot, names in CMU_FEET.items():
-        if foot not in fc.heights:
-            continue
-        joints = [motion.skeleton.index(n) for n in names]
-        low = fc.heights[foot] < height
-        both = low[1:] & low[:-1]
-        v = np.linalg.norm(np.diff(pos[:, joints][:, :, [0, 2]], axis=0), axis=-1).min(axis=1) * motion.fps
-        low_pairs += int(both.sum())
-        sliding += int((both & (v > speed)).sum())
-    return sliding / low_pairs if low_pairs else float("nan")
 
 
 def mean_jerk(motion: Motion) -> float:

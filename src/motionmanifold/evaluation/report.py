@@ -175,7 +175,8 @@ def write_report(
             "skating and jerk no worse than the real trials' (Motion quality, above). The "
             "motion-matching row is the baseline a game developer would use (control/matching.py: "
             "nearest-frame search over pose and future-trajectory features of the same training "
-            "frames, inertialized jumps), under the same commands and measures.",
+            "frames, inertialized jumps), under the same commands and measures. With feet locked: "
+            "the same syntheses' skating after `synthesize --foot-lock`'s IK (beyond the paper).",
             "",
         ]
         rows = []
@@ -192,6 +193,7 @@ def write_report(
                     _f(c.median_settling, 0),
                     f"{c.gait_within_10:.0%}",
                     _f(c.skating),
+                    _f(c.skating_locked),
                     _f(c.jerk, 1),
                     _f(c.ramp_rms),
                     f"{c.off_manifold}",
@@ -208,6 +210,7 @@ def write_report(
                 "median settling (frames)",
                 "gait within 10%",
                 "foot skating",
+                "with feet locked",
                 "jerk (m/s^3)",
                 "ramp RMS (m/s)",
                 "frames off manifold",
@@ -227,7 +230,13 @@ def write_report(
             if (out / folder / "speed_control.png").exists():
                 lines += ["", f"![speed control]({folder}/speed_control.png)"]
             if (out / folder / "speed_change.gif").exists():
-                lines += ["", f"![a step of the commanded speed, animated]({folder}/speed_change.gif)"]
+                lines += [
+                    "",
+                    f"![a step of the commanded speed, animated]({folder}/speed_change.gif)",
+                    "",
+                    "The animation's standing feet are locked by IK (`synthesize --foot-lock`, beyond "
+                    "the paper); the figures and measures above are of the motion as synthesized.",
+                ]
     lines += ["", "## How this was made", "", "Wall time per stage:", ""]
     lines += _table(["stage", "seconds"], [[k, f"{v:.1f}"] for k, v in timings.items()])
     if reused:

@@ -26,10 +26,11 @@ from ..control.schedule import ControlSegment, Start
 from ..control.speed import SpeedTarget
 from ..control.synthesis import SynthesisConfig, synthesize
 from ..errors import MotionManifoldError
+from ..features.footlock import foot_lock
 from ..features.frames import PoseFrames
 from ..mocap.kinematics import windowed_speed
 from ..mocap.motion import Motion
-from .metrics import mean_jerk
+from .metrics import foot_skating, mean_jerk
 from .steering import GaitSample, RealGait, window_speed
 
 Array = NDArray[np.float64]
@@ -65,6 +66,8 @@ class HeldSpeed:
     off_manifold: int  # frames
     finite: bool
     jerk: float = float("nan")  # mean |d^3 p / dt^3| of the joints over the tail (m/s^3)
+    # foot skating of the tail with the standing feet locked (features.footlock), beyond the paper
+    skating_locked: float = float("nan")
 
     @property
     def error(self) -> float:
@@ -137,6 +140,7 @@ def held_speeds(
         speed = window_speed(motion, round(fps))
         tail_motion = motion.slice(motion.n_frames - tail, motion.n_frames)
         gait = GaitSample.of(tail_motion)
+        locked = foot_lock(motion).slice(motion.n_frames - tail, motion.n_frames)
         stride, cadence = real.relation.expected(c)
         out.append(
             HeldSpeed(
@@ -150,6 +154,7 @@ def held_speeds(
                 off_manifold=int(played.off_manifold[b]),
                 finite=bool(np.isfinite(played.poses[b]).all()),
                 jerk=mean_jerk(tail_motion),
+                skating_locked=foot_skating(locked),
             )
         )
     return out
@@ -240,6 +245,7 @@ class SpeedSummary:
     jerk: float  # mean joint jerk of the tails (m/s^3)
     off_manifold: int  # frames, all syntheses
     ramp_rms: float  # m/s, the worst of the ramps
+    skating_locked: float = float("nan")  # the same as skating, with the feet locked (footlock)
 
     def as_dict(self) -> dict[str, float]:
         return {k: float(v) for k, v in vars(self).items()}
@@ -283,4 +289,5 @@ def speed_experiment(
         jerk=float(np.mean([h.jerk for h in held])),
         off_manifold=int(sum(h.off_manifold for h in held)),
         ramp_rms=float(max(rms)),
+        skating_locked=float(np.mean([h.skating_locked for h in held])),
     )

@@ -30,6 +30,7 @@ from ..control.schedule import ControlSegment, Start
 from ..control.speed import SpeedTarget
 from ..control.styles import STOP, STRAIGHT, TURN, TrialStyle, nearest_in_speed, of_kind
 from ..control.synthesis import SynthesisConfig, synthesize
+from ..features.footlock import foot_lock
 from ..mocap.motion import Motion
 from .metrics import foot_skating
 from .steering import window_speed
@@ -76,6 +77,7 @@ class TurnSample:
     duration: float
     skating: float
     off_manifold: int = 0
+    skating_locked: float = float("nan")  # the same span with the feet locked (features.footlock)
 
     @property
     def error(self) -> float:
@@ -99,6 +101,7 @@ def real_turns(ctx: SynthesisContext) -> list[TurnSample]:
                 math.degrees(change),
                 (b - a) / f.fps,
                 skating_between(motion, a, b),
+                skating_locked=skating_between(foot_lock(motion), a, b),
             )
         )
     return out
@@ -146,6 +149,7 @@ def turns(
                 (hi - lo) / fps,
                 skating_between(motion, lo, hi),
                 int(syn.off_manifold[b].sum()),
+                skating_between(foot_lock(motion), lo, hi),
             )
         )
     return out, motions, switch
@@ -205,6 +209,7 @@ class GaitChange:
     settle: float | None
     off_manifold: int
     skating: float
+    skating_locked: float = float("nan")  # the same 2 s with the feet locked (features.footlock)
 
 
 def gait_changes(
@@ -227,6 +232,7 @@ def gait_changes(
     syn = synthesize(ctx, [_straight_start(ctx.styles, walk)], [schedule], replace(config, frames=3 * k))
     motion = ctx.latent.frames.decode(syn.poses[0])
     speed = window_speed(motion, round(fps))
+    locked = foot_lock(motion)
     out = []
     for a, (v0, v1) in ((k, (walk, run)), (2 * k, (run, walk))):
         within = np.abs(speed[a : a + k] - v1) <= 0.1 * v1
@@ -234,8 +240,10 @@ def gait_changes(
         if within[-1]:
             bad = np.flatnonzero(~within)
             settle = 0.0 if bad.size == 0 else float(bad[-1] + 1) / fps
-        part = motion.slice(a, min(a + round(2 * fps), motion.n_frames))
-        out.append(GaitChange(v0, v1, settle, int(syn.off_manifold[0, a : a + k].sum()), foot_skating(part)))
+        end = min(a + round(2 * fps), motion.n_frames)
+        off = int(syn.off_manifold[0, a : a + k].sum())
+        part, part_locked = motion.slice(a, end), locked.slice(a, end)
+        out.append(GaitChange(v0, v1, settle, off, foot_skating(part), foot_skating(part_locked)))
     assert syn.speed_command is not None
     return out, syn.speed_command[0], speed
 

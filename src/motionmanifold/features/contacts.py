@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from ..mocap.motion import Motion
 from ..mocap.skeleton import Skeleton
 
 Array = NDArray[np.float64]
@@ -142,3 +143,23 @@ def gait_stats(
     if not periods:
         return GaitStats(float("nan"), float("nan"), 0, duty)
     return GaitStats(float(np.mean(lengths)), float(np.mean(periods)), len(periods), duty)
+
+
+def foot_skating(motion: Motion, height: float = 0.05, speed: float = 0.5) -> float:
+    """Of the frame pairs in which a foot (its lowest joint) is within ``height`` of the ground in
+    both frames, the share in which it slides faster than ``speed`` m/s horizontally (all of its
+    joints do)."""
+    pos = motion.joint_positions()
+    fc = foot_contacts(pos, motion.skeleton, motion.fps)
+    low_pairs = 0
+    sliding = 0
+    for foot, names in CMU_FEET.items():
+        if foot not in fc.heights:
+            continue
+        joints = [motion.skeleton.index(n) for n in names]
+        low = fc.heights[foot] < height
+        both = low[1:] & low[:-1]
+        v = np.linalg.norm(np.diff(pos[:, joints][:, :, [0, 2]], axis=0), axis=-1).min(axis=1) * motion.fps
+        low_pairs += int(both.sum())
+        sliding += int((both & (v > speed)).sum())
+    return sliding / low_pairs if low_pairs else float("nan")

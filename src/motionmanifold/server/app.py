@@ -133,6 +133,8 @@ def _hello(stage: Stage, session: Session) -> str:
         # steps land on round values (a step counts from the slider's minimum)
         speed_range=[math.ceil(lo * 100) / 100, math.floor(hi * 100) / 100],
         characters_max=stage.options.characters_max,
+        turns=stage.turns,  # turn and heading commands can be followed (the data has turning trials)
+        stops=stage.stops,  # stop commands can be followed (the data has stopping trials)
         prior_variance=stage.run.prior_variance,
         frame_bytes={"header": HEADER_BYTES, "per_character": character_bytes(len(stage.joint_names))},
     )

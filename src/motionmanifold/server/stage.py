@@ -33,11 +33,14 @@ from .. import api as mm
 from .options import ServerOptions
 from .protocol import (
     AddMessage,
+    HeadingMessage,
     Message,
     RemoveMessage,
     SceneMessage,
     SpeedMessage,
+    StopMessage,
     TargetMessage,
+    TurnMessage,
     dumps,
     encode_frame,
     records,
@@ -123,6 +126,8 @@ class Stage:
         self.joint_names = run.skeleton.names
         self.parents = [int(p) for p in run.skeleton.parents]
         self.trial_speeds = speeds
+        # whether turn / heading and stop commands can be followed (the hello says so)
+        self.turns, self.stops = run.can_turn, run.can_stop
         self.crowd: mm.Crowd | None = None
         self.rows: list[tuple[Session, int]] = []  # crowd row -> (session, character id)
         self.sessions: dict[str, Session] = {}  # the loop's view: open sessions by token
@@ -295,6 +300,12 @@ class Stage:
             elif isinstance(message, TargetMessage):
                 crowd, row = self._locate(session, message.character)
                 crowd.set_target(message.trial, characters=row)
+            elif isinstance(message, TurnMessage | HeadingMessage):
+                crowd, row = self._locate(session, message.character)
+                self._steer(crowd, row, message)
+            elif isinstance(message, StopMessage):
+                crowd, row = self._locate(session, message.character)
+                crowd.stop(characters=row)
             elif isinstance(message, AddMessage):
                 self._add(session, message)
                 return  # _add sends the state
@@ -311,6 +322,13 @@ class Stage:
             self._error(session, str(e))
             return
         self._state(session)
+
+    def _steer(self, crowd: mm.Crowd, row: int, message: TurnMessage | HeadingMessage) -> None:
+        """A turn or heading command (without a speed: the speed commanded now)."""
+        if isinstance(message, TurnMessage):
+            crowd.set_turn(message.degrees, speed=message.speed, characters=row)
+        else:
+            crowd.set_heading(message.degrees, speed=message.speed, characters=row)
 
     def _pause(self, session: Session, message: SceneMessage) -> None:
         if message.action == "pause" and not session.paused:
@@ -416,11 +434,13 @@ class Stage:
             crowd, rows = self.crowd, [self.rows.index((session, c)) for c in session.ids]
         labels = crowd.commands() if crowd is not None else []
         commanded = crowd.commanded() if crowd is not None else np.zeros(0)
+        goals = crowd.commanded_headings() if crowd is not None else np.zeros(0)
         chars = [
             {
                 "id": c,
                 "following": labels[r],
                 "commanded": float(commanded[r]) if np.isfinite(commanded[r]) else None,
+                "heading": round(float(goals[r]), 3) if np.isfinite(goals[r]) else None,
             }
             for c, r in zip(session.ids, rows, strict=True)
         ]

@@ -1,0 +1,231 @@
+"""Foot locking: keep a foot that stands on the ground where it stands, by two-bone IK of its leg.
+
+A synthesized pose comes through the GP mean, which averages neighbouring training poses: the
+legs swing a little less or a little out of step with the root's motion, and a foot that should
+stand slides (``features.contacts.foot_skating``; on CMU subject 16's d = 3 manifold the GP mean
+of the training frames themselves slides 0.72 against 0.36 for the real frames, and nearly all of
+it is in the legs, not the root: ``benchmarks/bench_latent_dim.py``). Game engines and motion
+synthesis papers clean this up after the fact; this module does it the same way, as an option on
+the way out (``synthesize --foot-lock``), never inside the model: the latent path, the root
+trajectory and every other joint stay as synthesized.
+
+Per foot (its ankle and toe, ``contacts.CMU_FEET``), frame by frame and causally (frame t uses
+frames <= t only, so a live stream can run it too):
+
+1. Contact: the ankle (heel) or else the toe is within ``height`` of its stance level (the
+   ``stance_quantile`` of its heights above the fitted ground plane, as in ``features.contacts``)
+   and moves slower horizontally than ``speed`` or ``speed_ratio`` times the root's speed, whichever
+   is more: a swing that brushes the ground moves about twice as fast as the body and is not
+   locked. The ground and the stance levels come from the whole motion unless given
+   (:class:`Ground`); given them, frame t depends on frames <= t only.
+2. Lock: at the first contact frame the joint's ground position (x, z) is kept; while contact lasts
+   the ankle's IK target is that point (for a toe lock: the point less the toe's current offset
+   from the ankle), at the ankle's own height. A heel lock that turns into a toe lock (heel-off)
+   starts the toe's point where the locked toe is, so the foot does not jump. A lock that the leg
+   would have to stretch more than ``max_shift`` to keep is let go.
+3. Release: after a lock ends, the ankle's correction fades out linearly over ``blend`` seconds.
+4. IK: the knee bends so the hip-ankle distance is the hip-target distance (clamped to what the
+   thigh and shin reach), then the leg swings about the hip onto the target; the foot keeps its
+   world orientation, so the toe follows the ankle. Only the hip's and the knee's local rotations
+   and the foot's change.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import MotionManifoldError
+from ..mocap.kinematics import forward_kinematics
+from ..mocap.motion import Motion
+from .contacts import CMU_FEET, fit_ground_plane
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FootLockConfig:
+    height: float = 0.04  # m above the joint's stance level: in contact
+    # a joint faster than this (m/s, horizontal) swings and is never locked: ``speed`` or, when
+    # the root moves faster, ``speed_ratio`` times the root's speed (a standing foot is still, a
+    # swinging one moves about twice as fast as the body, a sliding one in between)
+    speed: float = 1.5
+    speed_ratio: float = 1.5
+    blend: float = 0.15  # s over which a released foot's correction fades out
+    max_shift: float = 0.25  # m the ankle may be moved from its pose; beyond it the lock is let go
+    stance_quantile: float = 0.1
+    plane_band: float = 0.03  # m, as in ContactConfig
+
+    def __post_init__(self) -> None:
+        if not (
+            self.height > 0
+            and self.speed > 0
+            and self.speed_ratio >= 0
+            and self.blend >= 0
+            and self.max_shift > 0
+        ):
+            raise MotionManifoldError(f"foot lock thresholds must be positive, got {self}")
+
+
+@dataclass(frozen=True)
+class Ground:
+    """The ground plane y = a x + b z + c and each foot joint's stance height above it (m)."""
+
+    plane: tuple[float, float, float]
+    levels: dict[int, float]
+
+    @classmethod
+    def of(cls, positions: Array, joints: list[int], fps: float, config: FootLockConfig) -> Ground:
+        """Fitted to world joint positions (N, J, 3), as features.contacts fits it."""
+        vel = _horizontal_speed(positions[:, joints], fps)
+        slow = vel < 0.5
+        pts = positions[:, joints][slow] if slow.sum() >= 3 else positions[:, joints].reshape(-1, 3)
+        plane = fit_ground_plane(pts, config.plane_band)
+        height = _heights(positions, plane)
+        return cls(plane, {j: float(np.quantile(height[:, j], config.stance_quantile)) for j in joints})
+
+
+def _horizontal_speed(positions: Array, fps: float) -> Array:
+    """Per frame, each joint's horizontal speed (m/s) from the frame before (frame 0: frame 1's)."""
+    vel = np.zeros(positions.shape[:-1])
+    if len(positions) > 1:
+        vel[1:] = np.linalg.norm(np.diff(positions[..., [0, 2]], axis=0), axis=-1) * fps
+        vel[0] = vel[1]
+    return vel
+
+
+def _heights(positions: Array, plane: tuple[float, float, float]) -> Array:
+    a, b, c = plane
+    return np.asarray(positions[..., 1] - (a * positions[..., 0] + b * positions[..., 2] + c))
+
+
+@dataclass(frozen=True)
+class LegChain:
+    """The joints of one leg: hip (orients the thigh), knee (orients the shin), ankle, toe."""
+
+    hip: int
+    knee: int
+    ankle: int
+    toe: int
+
+
+def leg_chains(motion: Motion) -> list[LegChain]:
+    """Each foot of CMU_FEET whose joints the skeleton has, with the knee and hip above its ankle."""
+    sk = motion.skeleton
+    out = []
+    for ankle_name, toe_name in CMU_FEET.values():
+        if ankle_name not in sk.names or toe_name not in sk.names:
+            continue
+        ankle, toe = sk.index(ankle_name), sk.index(toe_name)
+        knee = int(sk.parents[ankle])
+        hip = int(sk.parents[knee]) if knee > 0 else -1
+        if hip <= 0:  # the leg needs two bones below a joint that is not the root
+            continue
+        out.append(LegChain(hip, knee, ankle, toe))
+    return out
+
+
+def _rotation(axis: Array, angle: float) -> Array:
+    """Rotation matrix about a unit axis (Rodrigues)."""
+    x, y, z = axis
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.asarray(np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k), dtype=np.float64)
+
+
+def _unit(v: Array) -> Array | None:
+    n = float(np.linalg.norm(v))
+    return v / n if n > 1e-9 else None
+
+
+def _angle(u: Array, v: Array) -> float:
+    return float(np.arccos(np.clip(np.dot(u, v) / (np.linalg.norm(u) * np.linalg.norm(v)), -1.0, 1.0)))
+
+
+def two_bone_ik(
+    hip: Array, knee: Array, ankle: Array, target: Array, g_hip: Array, g_knee: Array
+) -> tuple[Array, Array]:
+    """New world rotations of the hip and knee joints that put the ankle on ``target`` (or as near
+    as the two bones reach), keeping the knee in its current bending plane."""
+    a, b = float(np.linalg.norm(knee - hip)), float(np.linalg.norm(ankle - knee))
+    reach = float(np.clip(np.linalg.norm(target - hip), abs(a - b) + 1e-6, (a + b) * (1 - 1e-6)))
+    # 1. the knee: interior angle from the law of cosines
+    want = float(np.arccos(np.clip((a * a + b * b - reach * reach) / (2 * a * b), -1.0, 1.0)))
+    normal = _unit(np.cross(hip - knee, ankle - knee))
+    if normal is None:  # a straight leg has no bending plane: bend it the way the thigh faces
+        normal = _unit(np.cross(knee - hip, g_hip @ np.array([1.0, 0.0, 0.0])))
+    r_knee = np.eye(3) if normal is None else _rotation(normal, want - _angle(hip - knee, ankle - knee))
+    new_ankle = knee + r_knee @ (ankle - knee)
+    g_knee = r_knee @ g_knee
+    # 2. the whole leg about the hip, onto the target
+    u, v = new_ankle - hip, target - hip
+    axis = _unit(np.cross(u, v))
+    r_hip = np.eye(3) if axis is None else _rotation(axis, _angle(u, v))
+    return r_hip @ g_hip, r_hip @ g_knee
+
+
+def foot_lock(
+    motion: Motion, config: FootLockConfig = FootLockConfig(), ground: Ground | None = None
+) -> Motion:
+    """The motion with its standing feet locked (see the module docstring); same root, same
+    skeleton, same frames. ``ground``: the floor and stance levels (default: fitted to this
+    motion)."""
+    chains = leg_chains(motion)
+    if not chains or motion.n_frames < 2:
+        return motion
+    sk = motion.skeleton
+    pos, world = forward_kinematics(sk.parents, sk.offsets, motion.rotations, motion.root_positions)
+    feet = sorted({j for c in chains for j in (c.ankle, c.toe)})
+    ground = Ground.of(pos, feet, motion.fps, config) if ground is None else ground
+    height = _heights(pos, ground.plane)
+    level = ground.levels
+    vel = _horizontal_speed(pos, motion.fps)
+    swing = np.maximum(
+        config.speed, config.speed_ratio * _horizontal_speed(motion.root_positions, motion.fps)
+    )
+    fade = max(1, round(config.blend * motion.fps))
+    rotations = motion.rotations.copy()
+    for c in chains:
+        lock: Array | None = None  # the locked joint's ground point (x, z)
+        on_toe = False
+        shift = np.zeros(3)  # the ankle's correction at the last locked frame
+        since = fade  # frames since the last lock ended
+        for t in range(motion.n_frames):
+            heel = height[t, c.ankle] - level[c.ankle] < config.height and vel[t, c.ankle] < swing[t]
+            toe = height[t, c.toe] - level[c.toe] < config.height and vel[t, c.toe] < swing[t]
+            ankle, toe_pos = pos[t, c.ankle], pos[t, c.toe]
+            # what the ankle is moved by now, unless a lock says otherwise: fading after a release
+            residual = shift * max(0.0, 1.0 - since / fade) if lock is None else shift
+            target = ankle + residual
+            if heel or toe:
+                if lock is None or on_toe != (not heel):
+                    # a new lock (or heel-off / toe-down): where the corrected joint is now, so
+                    # the foot does not jump
+                    lock, on_toe = ((ankle if heel else toe_pos) + residual)[[0, 2]].copy(), not heel
+                point = lock - (toe_pos - ankle)[[0, 2]] if on_toe else lock
+                locked = np.array([point[0], ankle[1], point[1]])
+                if np.linalg.norm(locked - ankle) <= config.max_shift:
+                    target, shift, since = locked, locked - ankle, 0
+                else:  # the leg cannot keep it: let go, and fade out from the last correction
+                    lock = None
+            elif lock is not None:
+                lock = None
+            if lock is None:
+                since += 1
+            if np.linalg.norm(target - ankle) < 1e-9:
+                continue
+            parent = world[t, sk.parents[c.hip]]
+            g_hip, g_knee = two_bone_ik(
+                pos[t, c.hip], pos[t, c.knee], ankle, target, world[t, c.hip], world[t, c.knee]
+            )
+            rotations[t, c.hip] = parent.T @ g_hip
+            rotations[t, c.knee] = g_hip.T @ g_knee
+            rotations[t, c.ankle] = g_knee.T @ world[t, c.ankle]  # the foot keeps its orientation
+    return Motion(
+        skeleton=sk,
+        rotations=rotations,
+        root_positions=motion.root_positions,
+        fps=motion.fps,
+        name=motion.name,
+    )

@@ -1,0 +1,135 @@
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from motionmanifold.errors import MotionManifoldError
+from motionmanifold.features.contacts import foot_skating
+from motionmanifold.features.footlock import FootLockConfig, Ground, foot_lock, leg_chains, two_bone_ik
+from motionmanifold.mocap.dataset import MocapDataset
+from motionmanifold.mocap.kinematics import forward_kinematics
+from motionmanifold.mocap.motion import Motion
+from motionmanifold.mocap.skeleton import Skeleton
+
+
+def _rotation(rng: np.random.Generator) -> np.ndarray:
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else -q
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_two_bone_ik_puts_the_ankle_on_a_reachable_target(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    thigh, shin = np.array([0.0, -0.4, 0.0]), np.array([0.0, -0.42, 0.0])
+    g_hip, g_knee = _rotation(rng), _rotation(rng)
+    hip = rng.normal(size=3)
+    knee = hip + g_hip @ thigh
+    ankle = knee + g_knee @ shin
+    # a target 0.3-0.75 m from the hip: inside what 0.40 + 0.42 m of leg reach
+    direction = rng.normal(size=3)
+    target = hip + direction / np.linalg.norm(direction) * rng.uniform(0.3, 0.75)
+    h2, k2 = two_bone_ik(hip, knee, ankle, target, g_hip, g_knee)
+    new_knee = hip + h2 @ thigh
+    new_ankle = new_knee + k2 @ shin
+    np.testing.assert_allclose(new_ankle, target, atol=1e-9)
+    for g in (h2, k2):  # still rotations: the bones keep their lengths
+        np.testing.assert_allclose(g @ g.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(g) == pytest.approx(1.0)
+
+
+def test_two_bone_ik_stretches_toward_a_target_out_of_reach() -> None:
+    hip, g = np.zeros(3), np.eye(3)
+    knee = np.array([0.0, -0.4, 0.05])
+    ankle = np.array([0.0, -0.8, 0.0])
+    g_hip = _look(knee - hip)
+    g_knee = _look(ankle - knee)
+    target = np.array([0.0, -2.0, 1.0])
+    h2, k2 = two_bone_ik(hip, knee, ankle, target, g_hip @ g, g_knee @ g)
+    a = np.linalg.norm(knee - hip)
+    new_knee = hip + h2 @ np.array([0.0, -a, 0.0])
+    new_ankle = new_knee + k2 @ np.array([0.0, -np.linalg.norm(ankle - knee), 0.0])
+    direction = (target - hip) / np.linalg.norm(target - hip)
+    reach = np.linalg.norm(new_ankle - hip)
+    np.testing.assert_allclose((new_ankle - hip) / reach, direction, atol=1e-6)
+    assert reach == pytest.approx(np.linalg.norm(knee - hip) + np.linalg.norm(ankle - knee), rel=1e-5)
+
+
+def _look(v: np.ndarray) -> np.ndarray:
+    """A rotation taking -y onto the direction of v."""
+    y = -v / np.linalg.norm(v)
+    x = np.cross(y, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    z = np.cross(x, y)
+    return np.stack([x, y, z], axis=1)
+
+
+def _wobbled(m: Motion, amplitude: float = 0.04, hz: float = 2.5) -> Motion:
+    """The trial with its root shaken back and forth: the standing feet slide."""
+    t = np.arange(m.n_frames) / m.fps
+    root = m.root_positions.copy()
+    root[:, 2] += amplitude * np.sin(2 * np.pi * hz * t)
+    return replace(m, root_positions=root)
+
+
+def test_foot_lock_plants_feet_that_a_shaken_root_makes_slide(dataset60: MocapDataset) -> None:
+    real = dataset60["07_01"]
+    slid = _wobbled(real)
+    before, real_skating = foot_skating(slid), foot_skating(real)
+    assert before > real_skating + 0.15  # the wobble makes the feet slide
+    locked = foot_lock(slid)
+    after = foot_skating(locked)
+    assert after < before - 0.15
+    # only the legs move: root, upper body and skeleton stay as they were
+    np.testing.assert_array_equal(locked.root_positions, slid.root_positions)
+    legs = {j for c in leg_chains(slid) for j in (c.hip, c.knee, c.ankle)}
+    others = [j for j in range(slid.skeleton.n_joints) if j not in legs]
+    np.testing.assert_array_equal(locked.rotations[:, others], slid.rotations[:, others])
+    pos = locked.joint_positions()
+    head = slid.skeleton.index("head")
+    np.testing.assert_allclose(pos[:, head], slid.joint_positions()[:, head], atol=1e-12)
+    # the feet moved by IK stay within reach of where the pose had them
+    ankles = [c.ankle for c in leg_chains(slid)]
+    moved = np.linalg.norm(pos[:, ankles] - slid.joint_positions()[:, ankles], axis=-1)
+    assert moved.max() <= FootLockConfig().max_shift + 1e-9
+    assert np.isfinite(locked.rotations).all()
+
+
+def test_foot_lock_leaves_real_walking_nearly_as_it_is(dataset60: MocapDataset) -> None:
+    real = dataset60["07_04"]
+    locked = foot_lock(real)
+    assert foot_skating(locked) <= foot_skating(real) + 1e-9
+    moved = np.linalg.norm(locked.joint_positions() - real.joint_positions(), axis=-1)
+    assert np.median(moved) < 0.005  # m: most frames are untouched or barely touched
+
+
+def test_foot_lock_is_causal_given_the_ground(dataset60: MocapDataset) -> None:
+    m = _wobbled(dataset60["07_01"])
+    cfg = FootLockConfig()
+    feet = sorted({j for c in leg_chains(m) for j in (c.ankle, c.toe)})
+    pos, _ = forward_kinematics(m.skeleton.parents, m.skeleton.offsets, m.rotations, m.root_positions)
+    ground = Ground.of(pos, feet, m.fps, cfg)
+    whole = foot_lock(m, cfg, ground)
+    k = m.n_frames // 2
+    part = foot_lock(m.slice(0, k), cfg, ground)
+    np.testing.assert_allclose(part.rotations, whole.rotations[:k], atol=1e-12)
+
+
+def test_foot_lock_needs_legs_and_checks_its_thresholds() -> None:
+    sk = Skeleton(
+        names=("root", "a", "b"),
+        parents=(-1, 0, 1),
+        offsets=np.array([[0.0, 0.0, 0.0], [0.0, -0.5, 0.0], [0.0, -0.5, 0.0]]),
+    )
+    n = 5
+    m = Motion(
+        skeleton=sk,
+        rotations=np.broadcast_to(np.eye(3), (n, 3, 3, 3)).copy(),
+        root_positions=np.zeros((n, 3)),
+        fps=60.0,
+    )
+    assert foot_lock(m) is m  # no CMU feet: nothing to lock
+    with pytest.raises(MotionManifoldError, match="thresholds"):
+        FootLockConfig(height=0.0)

@@ -21,6 +21,7 @@ from motionmanifold.control.styles import STOP, TURN, VEER
 from motionmanifold.control.synthesis import SynthesisConfig, synthesize
 from motionmanifold.dynamics.run import TrainedDynamics, load_trained
 from motionmanifold.errors import MotionManifoldError
+from motionmanifold.features.pose import FORWARD, LATERAL, YAW_RATE
 
 
 def test_heading_segments_parse() -> None:
@@ -244,6 +245,19 @@ def test_stop_mechanics_on_a_run_with_a_stopping_trial(stopping: TrainedDynamics
     assert driver.turning[0] == stop and all(b >= a for a, b in pairwise(rows))
     end = ctx.latent.frames.bounds[stop + 1] - 2
     assert rows[-1] == end  # it stands at the trial's end
+    # standing, its root moves as the trial's last frame does, not as the GP mean there would
+    f = ctx.latent.frames
+    frame = driver.step()
+    cols = [FORWARD, LATERAL, YAW_RATE]
+    np.testing.assert_allclose(frame.pose[0, cols].double().numpy(), f.Y[end + 1, cols], atol=1e-6)
+    mean = ctx.latent.decoder.decode_mean(frame.latent[:1].double()).detach().numpy()[0, cols]
+    assert not np.allclose(mean, f.Y[end + 1, cols], atol=1e-3)  # the GP mean would differ
+    others = [c for c in range(f.Y.shape[1]) if c not in cols]
+    np.testing.assert_allclose(
+        frame.pose[0, others].double().numpy(),
+        ctx.latent.decoder.decode_mean(frame.latent[:1].double()).detach().numpy()[0, others],
+        atol=1e-4,
+    )
     # a later hold keeps standing, it does not stop again from the start of the stopping rows
     driver.command(0, None)
     driver.step()

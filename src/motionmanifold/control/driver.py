@@ -31,7 +31,7 @@ import torch
 from numpy.typing import NDArray
 
 from ..errors import MotionManifoldError
-from ..features.pose import FORWARD, YAW_RATE
+from ..features.pose import FORWARD, LATERAL, YAW_RATE
 from .context import SynthesisContext
 from .controller import ControlContext, Controller, Frame
 from .heading import HeadingConfig, HeadingTarget, steer, wrap
@@ -39,6 +39,7 @@ from .speed import SpeedConfig, SpeedGovernor, SpeedTarget, WalkedSpeed
 from .styles import STOP, STRAIGHT, TURN, VEER, nearest_in_speed, of_kind
 
 Array = NDArray[np.float64]
+ROOT_MOTION = (FORWARD, LATERAL, YAW_RATE)  # the pose columns that move the root
 
 
 @dataclass(frozen=True)
@@ -111,6 +112,8 @@ class Driver:
         self._points: dict[int, ControlContext] = {}
         stats = ctx.latent.frames.stats
         self._forward = (float(stats.mean[FORWARD]), float(stats.std[FORWARD]))
+        # the training frames' root motion (standardized), what a standing character moves by
+        self._root_motion = torch.as_tensor(ctx.latent.frames.Y[:, list(ROOT_MOTION)])
         self._governor: SpeedGovernor | None = None
         self.walked = WalkedSpeed(B, max(1, round(self.speed.window * ctx.latent.frames.fps)))
         self.heading_cfg = HeadingConfig() if heading is None else heading
@@ -340,6 +343,7 @@ class Driver:
         pull: tuple[torch.Tensor, torch.Tensor] | None = None
         self.blend_speed[np.setdiff1d(np.arange(B), on_speed)] = np.nan
         track = np.full(B, -1, dtype=np.int64)
+        standing: list[int] = []  # stopped characters that stand (their stop trial has ended)
         for b in on_track:
             track[b] = self._track_of(b)
         if on_track or on_point or on_speed or on_turn:
@@ -381,7 +385,7 @@ class Driver:
                 ]
                 goals[torch.as_tensor(on_turn, device=ctx.device)] = ctx.track_X[nxt]
                 # a stop that has reached its trial's end stands: its state is held at the last frame
-                standing = [
+                standing += [
                     b
                     for b in on_turn
                     if isinstance(self.commands[b], StopCommand)
@@ -395,10 +399,23 @@ class Driver:
                 on[on_track + on_point + on_speed + on_turn] = True
                 mask = torch.as_tensor(on, device=ctx.device)
         frame = self.controller.step(target, mask, pull)
+        if standing:
+            frame = self._stand(frame, standing)
         self._observe(frame.pose)
         self._since += 1
         self._track_before = track
         return frame
+
+    def _stand(self, frame: Frame, standing: list[int]) -> Frame:
+        """A standing character's root moves as its stop trial's last frame does (0.01-0.04 m/s in
+        subject 16's stops): its state is held there, but the GP mean at that state mixes in the
+        walking frames nearby and would creep on at about 0.2 m/s. Its pose is the GP mean's."""
+        rows = torch.as_tensor(self._rows[standing] + 1)  # where the state is held (see step)
+        pose = frame.pose.clone()
+        at = torch.as_tensor(standing, device=pose.device).unsqueeze(1)
+        cols = torch.as_tensor(ROOT_MOTION, device=pose.device)
+        pose[at, cols] = self._root_motion[rows].to(pose)
+        return Frame(frame.latent, pose)
 
     def _track_of(self, b: int) -> int:
         cmd = self.commands[b]

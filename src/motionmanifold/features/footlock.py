@@ -3,21 +3,23 @@
 A synthesized pose comes through the GP mean, which averages neighbouring training poses: the
 legs swing a little less or a little out of step with the root's motion, and a foot that should
 stand slides (``features.contacts.foot_skating``; on CMU subject 16's d = 3 manifold the GP mean
-of the training frames themselves slides 0.72 against 0.36 for the real frames, and nearly all of
-it is in the legs, not the root: ``benchmarks/bench_latent_dim.py``). Game engines and motion
+of the training frames themselves slides 0.76 against 0.38 for the real frames
+(``benchmarks/bench_latent_dim.py``), and nearly all of it is in the legs, not the root: on the
+straight trials, the decoded legs on the real root slide 0.71, the real legs on the decoded root
+0.40). Game engines and motion
 synthesis papers clean this up after the fact; this module does it the same way, as an option on
 the way out (``synthesize --foot-lock``), never inside the model: the latent path, the root
 trajectory and every other joint stay as synthesized.
 
-Per foot (its ankle and toe, ``contacts.CMU_FEET``), frame by frame and causally (frame t uses
-frames <= t only, so a live stream can run it too):
+Per foot (its ankle and toe, ``contacts.CMU_FEET``), frame by frame:
 
 1. Contact: the ankle (heel) or else the toe is within ``height`` of its stance level (the
    ``stance_quantile`` of its heights above the fitted ground plane, as in ``features.contacts``)
    and moves slower horizontally than ``speed`` or ``speed_ratio`` times the root's speed, whichever
    is more: a swing that brushes the ground moves about twice as fast as the body and is not
    locked. The ground and the stance levels come from the whole motion unless given
-   (:class:`Ground`); given them, frame t depends on frames <= t only.
+   (:class:`Ground`); given them, frame t depends on frames <= t only, so a live stream could
+   run it too.
 2. Lock: at the first contact frame the joint's ground position (x, z) is kept; while contact lasts
    the ankle's IK target is that point (for a toe lock: the point less the toe's current offset
    from the ankle), at the ankle's own height. A heel lock that turns into a toe lock (heel-off)

@@ -35,7 +35,7 @@ from .control.driver import (
     StopCommand,
     TrackCommand,
 )
-from .control.heading import HeadingTarget
+from .control.heading import HeadingTarget, wrapped_degrees
 from .control.schedule import Start, parse_start
 from .control.speed import SpeedConfig, SpeedTarget
 from .control.styles import STOP, TURN, VEER, of_kind
@@ -505,8 +505,7 @@ class Crowd:
         """(B,) each character's goal heading now (degrees in [-180, 180), 0 = +z, + left; NaN
         where it has none): a turn's or a heading command's, and on data that turns a speed
         command's, which keeps the heading it starts with."""
-        goal = self.driver.goal
-        return np.where(np.isfinite(goal), (np.degrees(np.nan_to_num(goal)) + 180.0) % 360.0 - 180.0, np.nan)
+        return wrapped_degrees(self.driver.goal)
 
     def commands(self) -> list[str]:
         """What each character follows now ("" for default control)."""

@@ -34,7 +34,7 @@ from ..errors import MotionManifoldError
 from ..features.pose import FORWARD, LATERAL, YAW_RATE
 from .context import SynthesisContext
 from .controller import ControlContext, Controller, Frame
-from .heading import HeadingConfig, HeadingTarget, steer, wrap
+from .heading import HeadingConfig, HeadingTarget, steer, wrap, wrapped_degrees
 from .speed import SpeedConfig, SpeedGovernor, SpeedTarget, WalkedSpeed
 from .styles import STOP, STRAIGHT, TURN, VEER, nearest_in_speed, of_kind
 
@@ -282,9 +282,10 @@ class Driver:
     def _keeps_heading(self) -> bool:
         return self.heading_cfg.keep and bool(of_kind(self.ctx.styles, (TURN, VEER)))
 
-    def _heading_deg(self, b: int) -> float:
-        """Character b's heading now, in degrees wrapped to [-180, 180) (as a command states it)."""
-        return round(math.degrees(float(wrap(np.asarray(self.heading[b])))), 6)
+    @staticmethod
+    def _degrees(angle: float) -> float:
+        """A heading (radians) as a command states it: degrees wrapped to [-180, 180), rounded."""
+        return round(float(wrapped_degrees(np.asarray(angle))), 6)
 
     def _window_end(self, k: int) -> int:
         """The last row of trial k a turn (or stop) window may end at: the last with a successor."""
@@ -299,7 +300,7 @@ class Driver:
         now = self.commands[b]
         if isinstance(now, HeadingCommand) and now.target.speed == cmd.target and not cmd.target.ramp:
             return now  # the same speed again: it keeps the heading it keeps
-        return HeadingCommand(HeadingTarget(cmd.target, heading=self._heading_deg(b)), cmd.label)
+        return HeadingCommand(HeadingTarget(cmd.target, heading=self._degrees(self.heading[b])), cmd.label)
 
     def _hold_of(self, cmd: TrackCommand | SpeedCommand | HeadingCommand | StopCommand, b: int) -> Command:
         """What "hold" keeps after ``cmd``: its track, its (final) speed, or its speed and its goal
@@ -310,7 +311,7 @@ class Driver:
             if style is not None and style.kind == STRAIGHT and self._keeps_heading():
                 lo, hi = self.ctx.speeds.low, self.ctx.speeds.high
                 held = SpeedTarget.hold(min(max(style.speed, lo), hi))
-                target = HeadingTarget(held, heading=self._heading_deg(b))
+                target = HeadingTarget(held, heading=self._degrees(self.heading[b]))
                 return HeadingCommand(target, f"hold {self.ctx.track_names[cmd.track]}")
             return TrackCommand(cmd.track, f"hold {self.ctx.track_names[cmd.track]}")
         if isinstance(cmd, StopCommand):
@@ -320,7 +321,7 @@ class Driver:
             return SpeedCommand(end, f"hold {end.spec}")
         v = cmd.target.speed
         speed = None if v is None else SpeedTarget.hold(v.end)
-        goal = round(math.degrees(float(wrap(np.asarray(self.goal[b])))), 6)
+        goal = self._degrees(self.goal[b])
         target = HeadingTarget(speed, heading=goal)
         return HeadingCommand(target, f"hold {target.spec}")
 

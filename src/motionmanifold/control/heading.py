@@ -151,6 +151,11 @@ def wrap(angle: Array) -> Array:
     return np.asarray((np.asarray(angle) + math.pi) % (2 * math.pi) - math.pi, dtype=np.float64)
 
 
+def wrapped_degrees(angle: Array) -> Array:
+    """Angles (radians) in degrees, wrapped to [-180, 180) (as commands state them); NaN stays NaN."""
+    return np.asarray(np.degrees(wrap(angle)), dtype=np.float64)
+
+
 def steer(
     error: Array, turning: NDArray[np.int64], side: NDArray[np.int64], rate: Array, cfg: HeadingConfig
 ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:

@@ -23,6 +23,7 @@ import torch
 from ..control.context import SynthesisContext
 from ..control.figures import FigureOptions, make_figures
 from ..control.matching import MatchingConfig
+from ..control.speed import SpeedMap
 from ..control.styles import speed_trials, trial_styles
 from ..control.synthesis import SynthesisConfig, path_variance
 from ..dynamics.config import RECIPES, VARIANTS, NetworkConfig, TrackingConfig, TrainConfig, recipe_config
@@ -254,9 +255,9 @@ def reproduce(
     # the range of speed control: its trials' (the straight ones where some turn or stop), and
     # the slowest and fastest of them as the starts
     chosen = speed_trials(trial_styles(frames), frames.speeds)
-    by_speed = sorted(chosen, key=lambda k: frames.speeds[k])
-    speeds = (frames.speeds[by_speed[0]], frames.speeds[by_speed[-1]])
-    ends = (frames.names[by_speed[0]], frames.names[by_speed[-1]])
+    blended = SpeedMap.of([frames.speeds[k] for k in chosen], chosen)  # as SynthesisContext.speeds
+    speeds = (blended.low, blended.high)
+    ends = (frames.names[blended.tracks[0]], frames.names[blended.tracks[-1]])
     results: list[VariantResult] = []
     for r, v in runs:
         t0 = time.perf_counter()

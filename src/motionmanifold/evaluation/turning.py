@@ -33,6 +33,7 @@ from ..control.synthesis import SynthesisConfig, synthesize
 from ..features.footlock import foot_lock
 from ..mocap.motion import Motion
 from .metrics import foot_skating
+from .speed import settling_time
 from .steering import window_speed
 
 Array = NDArray[np.float64]
@@ -235,11 +236,8 @@ def gait_changes(
     locked = foot_lock(motion)
     out = []
     for a, (v0, v1) in ((k, (walk, run)), (2 * k, (run, walk))):
-        within = np.abs(speed[a : a + k] - v1) <= 0.1 * v1
-        settle = None
-        if within[-1]:
-            bad = np.flatnonzero(~within)
-            settle = 0.0 if bad.size == 0 else float(bad[-1] + 1) / fps
+        frames = settling_time(speed[: a + k], v1, 0.1 * v1, a)
+        settle = None if frames is None else frames / fps
         end = min(a + round(2 * fps), motion.n_frames)
         off = int(syn.off_manifold[0, a : a + k].sum())
         part, part_locked = motion.slice(a, end), locked.slice(a, end)

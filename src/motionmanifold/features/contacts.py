@@ -89,6 +89,34 @@ def _runs(flags: NDArray[np.bool_]) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
 
 
+def horizontal_speed(positions: Array, fps: float) -> Array:
+    """Per frame, each joint's horizontal speed (m/s) from the frame before (frame 0: frame 1's),
+    from positions (N, ..., 3)."""
+    vel = np.zeros(positions.shape[:-1])
+    if len(positions) > 1:
+        vel[1:] = np.linalg.norm(np.diff(positions[..., [0, 2]], axis=0), axis=-1) * fps
+        vel[0] = vel[1]
+    return vel
+
+
+def ground_plane(
+    positions: Array, joints: list[int], speed: Array, slow: float, band: float
+) -> tuple[float, float, float]:
+    """The ground (rule 1) under the ``joints`` of positions (N, J, 3): fitted to their positions
+    in the frames where they move slower than ``slow`` (``speed`` (N, J), m/s), or to all of them
+    when fewer than three are that slow."""
+    pts = positions[:, joints][speed[:, joints] < slow]
+    if len(pts) < 3:
+        pts = positions[:, joints].reshape(-1, 3)
+    return fit_ground_plane(pts, band)
+
+
+def heights_above(positions: Array, plane: tuple[float, float, float]) -> Array:
+    """Heights (N, J) of positions (N, J, 3) above the plane y = a x + b z + c."""
+    a, b, c = plane
+    return np.asarray(positions[..., 1] - (a * positions[..., 0] + b * positions[..., 2] + c))
+
+
 def foot_contacts(
     positions: Array,
     skeleton: Skeleton,
@@ -98,17 +126,9 @@ def foot_contacts(
     """Contacts of each foot from world joint positions (N, J, 3)."""
     feet = {foot: [skeleton.index(n) for n in names] for foot, names in config.feet.items()}
     joints = sorted({j for js in feet.values() for j in js})
-    vel = np.zeros((len(positions), skeleton.n_joints))
-    if len(positions) > 1:
-        step = np.linalg.norm(np.diff(positions[:, :, [0, 2]], axis=0), axis=-1) * fps
-        vel[1:] = step
-        vel[0] = step[0]
-    slow = vel[:, joints] < config.speed_threshold
-    pts = positions[:, joints][slow]
-    if len(pts) < 3:
-        pts = positions[:, joints].reshape(-1, 3)
-    a, b, c = fit_ground_plane(pts, config.plane_band)
-    height = positions[:, :, 1] - (a * positions[:, :, 0] + b * positions[:, :, 2] + c)
+    vel = horizontal_speed(positions, fps)
+    a, b, c = ground_plane(positions, joints, vel, config.speed_threshold, config.plane_band)
+    height = heights_above(positions, (a, b, c))
     min_len = max(1, round(config.min_duration * fps))
     contacts: dict[str, NDArray[np.bool_]] = {}
     heights: dict[str, Array] = {}

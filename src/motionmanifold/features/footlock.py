@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 from ..errors import MotionManifoldError
 from ..mocap.kinematics import forward_kinematics
 from ..mocap.motion import Motion
-from .contacts import CMU_FEET, fit_ground_plane
+from .contacts import CMU_FEET, ContactConfig, ground_plane, heights_above, horizontal_speed
 
 Array = NDArray[np.float64]
 
@@ -81,26 +81,10 @@ class Ground:
     @classmethod
     def of(cls, positions: Array, joints: list[int], fps: float, config: FootLockConfig) -> Ground:
         """Fitted to world joint positions (N, J, 3), as features.contacts fits it."""
-        vel = _horizontal_speed(positions[:, joints], fps)
-        slow = vel < 0.5
-        pts = positions[:, joints][slow] if slow.sum() >= 3 else positions[:, joints].reshape(-1, 3)
-        plane = fit_ground_plane(pts, config.plane_band)
-        height = _heights(positions, plane)
+        speed = horizontal_speed(positions, fps)
+        plane = ground_plane(positions, joints, speed, ContactConfig().speed_threshold, config.plane_band)
+        height = heights_above(positions, plane)
         return cls(plane, {j: float(np.quantile(height[:, j], config.stance_quantile)) for j in joints})
-
-
-def _horizontal_speed(positions: Array, fps: float) -> Array:
-    """Per frame, each joint's horizontal speed (m/s) from the frame before (frame 0: frame 1's)."""
-    vel = np.zeros(positions.shape[:-1])
-    if len(positions) > 1:
-        vel[1:] = np.linalg.norm(np.diff(positions[..., [0, 2]], axis=0), axis=-1) * fps
-        vel[0] = vel[1]
-    return vel
-
-
-def _heights(positions: Array, plane: tuple[float, float, float]) -> Array:
-    a, b, c = plane
-    return np.asarray(positions[..., 1] - (a * positions[..., 0] + b * positions[..., 2] + c))
 
 
 @dataclass(frozen=True)
@@ -180,12 +164,10 @@ def foot_lock(
     pos, world = forward_kinematics(sk.parents, sk.offsets, motion.rotations, motion.root_positions)
     feet = sorted({j for c in chains for j in (c.ankle, c.toe)})
     ground = Ground.of(pos, feet, motion.fps, config) if ground is None else ground
-    height = _heights(pos, ground.plane)
+    height = heights_above(pos, ground.plane)
     level = ground.levels
-    vel = _horizontal_speed(pos, motion.fps)
-    swing = np.maximum(
-        config.speed, config.speed_ratio * _horizontal_speed(motion.root_positions, motion.fps)
-    )
+    vel = horizontal_speed(pos, motion.fps)
+    swing = np.maximum(config.speed, config.speed_ratio * horizontal_speed(motion.root_positions, motion.fps))
     fade = max(1, round(config.blend * motion.fps))
     rotations = motion.rotations.copy()
     for c in chains:

@@ -408,9 +408,9 @@ class Driver:
         return frame
 
     def _stand(self, frame: Frame, standing: list[int]) -> Frame:
-        """A standing character's root moves as its stop trial's last frame does (0.01-0.04 m/s in
-        subject 16's stops): its state is held there, but the GP mean at that state mixes in the
-        walking frames nearby and would creep on at about 0.2 m/s. Its pose is the GP mean's."""
+        """A standing character's root moves as its stop trial's last frame does (0.03-0.07 m/s in
+        subject 16's four stops): its state is held there, but the GP mean at that state mixes in
+        the walking frames nearby and would creep on at about 0.2 m/s. Its pose is the GP mean's."""
         rows = torch.as_tensor(self._rows[standing] + 1)  # where the state is held (see step)
         pose = frame.pose.clone()
         at = torch.as_tensor(standing, device=pose.device).unsqueeze(1)

@@ -11,8 +11,10 @@ Omega, the GP decoder's pose mean of the new state, and Theta of it. Printed:
 
 1. the machine's measured matmul rate (float32 and float64), and the multiply-adds of one step per
    character, layer by layer: the roofline is their time at that rate;
-2. ms per step, frames/s and multiples of real time (60 Hz) of the controller for every batch
-   size, with the float64 GP decoder (the default) and its float32 copy, and the roofline's share;
+2. ms per step of the controller's torch step and of its fused step (dynamics/fused.py, numba;
+   up to --fused-max characters) side by side, then frames/s and multiples of real time (60 Hz)
+   of what the controller takes at that size (the fused step up to FUSED_BATCH), with the float64
+   GP decoder (the default) and its float32 copy, and the roofline's share;
 3. side by side in the same run: the network's own step (``DYN.step``: nn.GRU for Psi and Phi,
    Theta of all n control states at every step), which is what the controller computes;
 4. ``--compile``: the controller's step through ``torch.compile`` (inductor, C++ wrapper); needs a
@@ -26,6 +28,7 @@ Omega, the GP decoder's pose mean of the new state, and Theta of it. Printed:
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -38,6 +41,7 @@ from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.controller import Controller
 from motionmanifold.control.schedule import Start
 from motionmanifold.control.synthesis import SynthesisConfig, synthesize, to_motion
+from motionmanifold.dynamics.fused import FUSED_BATCH
 from motionmanifold.dynamics.latent import PoseDecoder, decoder_in
 from motionmanifold.dynamics.network import DYN
 from motionmanifold.dynamics.rollout import autoregress
@@ -69,6 +73,13 @@ def matmul_rate(dtype: torch.dtype, m: int = 1000, k: int = 2048, n: int = 512) 
     a, b = torch.randn(m, k, dtype=dtype, device=DEVICE), torch.randn(k, n, dtype=dtype, device=DEVICE)
     best = min(per_step(lambda: a @ b, 10) for _ in range(3))
     return 2.0 * m * k * n / best / 1e9
+
+
+def read_rate(nbytes: int) -> float:
+    """GB/s of summing an array of ``nbytes`` over and over (it stays in the cache that holds it)."""
+    a = np.ones(max(nbytes // 8, 1))
+    best = min(per_step(a.sum, 50) for _ in range(3))
+    return nbytes / best / 1e9
 
 
 def step_macs(model: DYN, decoder: PoseDecoder, d: int, D: int) -> dict[str, int]:
@@ -105,7 +116,8 @@ def main() -> None:
     ap.add_argument("--variant", default="full")
     ap.add_argument("--recipe", default="paper")
     ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--batches", type=int, nargs="+", default=[1, 10, 100, 500, 1000, 2000])
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 2, 4, 8, 16, 32, 100, 500, 1000, 2000])
+    ap.add_argument("--fused-max", type=int, default=100, help="largest batch to time the fused step at")
     ap.add_argument("--device", default="cpu", help="cpu or cuda")
     ap.add_argument("--compile", action="store_true", help="also measure the step through torch.compile")
     ap.add_argument("--sparse", type=int, nargs="*", default=[256, 1024], help="inducing points to try")
@@ -147,20 +159,51 @@ def main() -> None:
         dec_rate = rates[torch.float64 if precision == "float64" else torch.float32]
         return 2 * b * ((total - dec_macs) / (rates[torch.float32] * 1e9) + dec_macs / (dec_rate * 1e9))
 
+    one = Controller(model, decoder, histories(1))
+    fused_ok = args.device == "cpu" and one.backend == "fused"
+    if fused_ok:
+        assert one._fused is not None
+        nbytes = one._fused.network_bytes + one._fused.decoder_bytes
+        rate = read_rate(nbytes)
+        net_mb, dec_mb = one._fused.network_bytes / 1e6, one._fused.decoder_bytes / 1e6
+        print(
+            f"one character reads {nbytes / 1e6:.2f} MB of weights a step (network {net_mb:.2f} MB, "
+            f"float64 decoder {dec_mb:.2f} MB; a core's L2 cache holds 0.5-2 MB on common CPUs); at the "
+            f"read rate measured for an array that size, {rate:.0f} GB/s, that is "
+            f"{nbytes / (rate * 1e9) * 1e3:.3f} ms, the floor of a step for one character"
+        )
     for precision in ("float64", "float32"):
-        print(f"\ncontroller, decoder {precision}:")
-        head = ("characters", "ms/step", "frames/s", "x 60 Hz", "roofline ms", "share")
-        print(" ".join(f"{h:>{w}}" for h, w in zip(head, (10, 9, 10, 8, 12, 6), strict=True)))
+        print(
+            f"\ncontroller, decoder {precision} (the controller takes the faster: fused up to {FUSED_BATCH}):"
+        )
+        head = (
+            "characters",
+            "torch ms",
+            "fused ms",
+            "fused/torch",
+            "frames/s",
+            "x 60 Hz",
+            "roofline ms",
+            "share",
+        )
+        widths = (10, 9, 9, 11, 10, 8, 12, 6)
+        print(" ".join(f"{h:>{w}}" for h, w in zip(head, widths, strict=True)))
         best = 0
         for b in args.batches:
-            c = Controller(model, decoder, histories(b), precision=precision)
-            sec = per_step(c.step, max(20, args.steps // b))
+            k = max(20, args.steps // b)
+            c = Controller(model, decoder, histories(b), precision=precision, backend="torch")
+            t_torch = per_step(c.step, k)
+            t_fused = math.nan
+            if fused_ok and b <= args.fused_max:
+                c = Controller(model, decoder, histories(b), precision=precision, backend="fused")
+                t_fused = per_step(c.step, k)
+            sec = t_fused if b <= FUSED_BATCH and fused_ok else t_torch  # what backend="auto" steps
             if sec <= 1 / 60:
                 best = max(best, b)
             roof = roofline(b, precision)
             print(
-                f"{b:>10} {sec * 1e3:>9.3f} {b / sec:>10.0f} {b / sec / 60:>8.1f} {roof * 1e3:>12.3f} "
-                f"{roof / sec:>6.0%}"
+                f"{b:>10} {t_torch * 1e3:>9.3f} {t_fused * 1e3:>9.3f} {t_torch / t_fused:>10.2f}x "
+                f"{b / sec:>10.0f} {b / sec / 60:>8.1f} {roof * 1e3:>12.3f} {roof / sec:>6.0%}"
             )
         print(f"largest batch stepped at 60 Hz: {best} characters (of those tried)")
 
@@ -205,7 +248,7 @@ def compiled(
     """Controller(compile=True) against the plain controller, from the same histories."""
     for precision in ("float64", "float32"):
         for b in batches:
-            plain = Controller(model, decoder, histories(b), precision=precision)
+            plain = Controller(model, decoder, histories(b), precision=precision, backend="torch")
             fast = Controller(model, decoder, histories(b), precision=precision, compile=True)
             t0 = time.perf_counter()
             fast.step()

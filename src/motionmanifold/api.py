@@ -181,6 +181,13 @@ class Run:
         """Whether some training trial stops: what :meth:`Crowd.stop` follows (subject 16)."""
         return bool(of_kind(self.ctx.styles, (STOP,)))
 
+    def warm_up(self, precision: str = "float64") -> None:
+        """Step one character once, so that the fused step's kernels are compiled before a
+        real-time loop needs them (numba compiles them once per machine, ~20 s, and caches them
+        on disk; a later process loads them in under a second). The live server calls this
+        before it serves."""
+        self.controller([f"{self.trials[0]}@0"], precision=precision).step()
+
     def controller(
         self,
         starts: Sequence[str],

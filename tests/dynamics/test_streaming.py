@@ -12,6 +12,7 @@ import torch
 from motionmanifold.control.controller import Controller
 from motionmanifold.dynamics.config import NetworkConfig
 from motionmanifold.dynamics.data import FrameTables
+from motionmanifold.dynamics.fused import FUSED_BATCH
 from motionmanifold.dynamics.latent import LatentSpace, LinearDecoder
 from motionmanifold.dynamics.network import DYN
 from motionmanifold.dynamics.streaming import StreamingDYN
@@ -88,10 +89,10 @@ def test_each_piece_equals_the_network(cfg: NetworkConfig) -> None:
         torch.testing.assert_close(h_got, h_want, atol=1e-5, rtol=1e-5)
 
 
-@pytest.mark.parametrize("batch", [1, 3, 40])
+@pytest.mark.parametrize("batch", [1, 3, FUSED_BATCH, FUSED_BATCH + 1, 40])
 def test_the_controller_is_the_network_stepped_at_every_batch_size(batch: int) -> None:
-    """One Psi at every batch size: the controller's frames are DYN.step's (nn.GRU) under default
-    control and under a target, for batches on both sides of where the old controller switched."""
+    """The controller's frames are DYN.step's (nn.GRU) under default control and under a target,
+    for batches on both sides of where it switches from the fused step to torch's."""
     torch.manual_seed(2)
     cfg = NetworkConfig(hidden=16, embed=16, mlp_hidden=16, n_control=4)
     model = DYN(D_LATENT, D_POSE, cfg).eval()

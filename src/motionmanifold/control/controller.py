@@ -3,7 +3,9 @@
 Each character carries Psi's input projections of its n most recent latent states (computed once,
 when a state is made: they depend on the state alone), the Theta embedding of its current state,
 Phi's hidden state and its current latent state; the step is that of dynamics/streaming.py, the
-same at every batch size. A step takes a :class:`ControlContext` (target control) or none
+same at every batch size. On a CPU, batches of up to ``FUSED_BATCH`` characters take the
+compiled step of dynamics/fused.py instead (the same function; ~10x faster for one character), unless
+``backend="torch"``. A step takes a :class:`ControlContext` (target control) or none
 (default control: the character's own n most recent states, Algorithm 1 line 4), predicts X_{t+1}
 with DYN and decodes the pose F(X_{t+1}) (line 9).
 
@@ -21,12 +23,15 @@ from dataclasses import dataclass
 
 import torch
 
+from ..dynamics.fused import FUSED_BATCH, SMALL_BATCH, FusedStep
 from ..dynamics.latent import PoseDecoder, decoder_in
 from ..dynamics.network import DYN
 from ..dynamics.streaming import StreamingDYN
 from ..errors import MotionManifoldError
 
 log = logging.getLogger(__name__)
+
+BACKENDS = ("auto", "torch", "fused")
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,13 +60,17 @@ class Controller:
         reset_every: int = 0,
         precision: str = "float64",
         compile: bool = False,
+        backend: str = "auto",
     ) -> None:
         """``history``: the n most recent latent states (B, n, d) of B characters, or (n, d) of one.
         ``precision``: of the decoder F; "float32" decodes with a float32 copy of it (faster,
         poses within ~0.002 standardized units of float64's). ``compile``: run the step through
         ``torch.compile`` (about twice as fast for one character on a CPU; needs a C++ compiler
         and ~15 s to compile per batch size; falls back to the plain step, with a warning, where
-        compiling fails; benchmarks/bench_controller.py)."""
+        compiling fails; benchmarks/bench_controller.py). ``backend``: "auto" steps batches of up to
+        FUSED_BATCH characters with the fused step on a CPU (dynamics/fused.py) and the rest with
+        torch; "torch" always with torch; "fused" requires the fused step (an error where it cannot
+        run) and uses it at every batch size."""
         if history.ndim == 2:
             history = history.unsqueeze(0)
         n = model.cfg.n_control
@@ -75,6 +84,10 @@ class Controller:
             raise MotionManifoldError(f"reset_every must be >= 0, got {reset_every}")
         if precision not in ("float32", "float64"):
             raise MotionManifoldError(f"precision must be float32 or float64, got {precision!r}")
+        if backend not in BACKENDS:
+            raise MotionManifoldError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+        if backend == "fused" and compile:
+            raise MotionManifoldError("backend 'fused' and compile=True exclude each other")
         self.device = next(model.parameters()).device
         self._source = (id(model), id(decoder), precision)  # what a batch may be extended with
         self.net = StreamingDYN(model, decoder_in(decoder, precision))
@@ -100,6 +113,22 @@ class Controller:
         self._compiled: Callable[..., tuple[torch.Tensor, ...]] | None = None
         if compile:
             self._compiled = torch.compile(self._advance, dynamic=False, options={"cpp_wrapper": True})
+        self._fused: FusedStep | None = None
+        self._fused_batch = 0
+        if backend != "torch" and not compile:
+            try:
+                self._fused = FusedStep(self.net)
+                self._fused_batch = FUSED_BATCH if backend == "auto" else 2**62
+            except MotionManifoldError as e:
+                if backend == "fused":
+                    raise
+                if self.device.type == "cpu":
+                    log.info("controller: stepping with torch (%s)", e)
+
+    @property
+    def backend(self) -> str:
+        """What the next step runs: "fused" or "torch"."""
+        return "fused" if self._fused is not None and self.batch <= self._fused_batch else "torch"
 
     @property
     def batch(self) -> int:
@@ -149,7 +178,19 @@ class Controller:
         if s.shape[1:] != (n, self.x.shape[-1]) or s.shape[0] != self.batch:
             raise MotionManifoldError(f"control states must be (B, {n}, d), got {tuple(states.shape)}")
         with torch.inference_mode():
-            return ControlContext(s, self.net.embed_window(s))
+            return ControlContext(s, self.project(s))
+
+    def project(self, states: torch.Tensor) -> torch.Tensor:
+        """Psi input projections (..., 2, 4H') of control states (..., d) (StreamingDYN.embed_window),
+        with the fused step where this batch takes it and the states are few (one character's
+        window: beyond SMALL_BATCH states its products call BLAS, whose threads then compete with
+        torch's: a batch of 16 under speed commands took 31.6 ms a step instead of 11)."""
+        rows = states.numel() // max(states.shape[-1], 1)
+        if self._fused is None or self.batch > self._fused_batch or rows > SMALL_BATCH:
+            return self.net.embed_window(states)
+        flat = states.reshape(-1, states.shape[-1]).to(torch.float32)
+        out = torch.from_numpy(self._fused.project(flat.numpy()))
+        return out.reshape(*states.shape[:-1], *out.shape[1:])
 
     def _window(self) -> torch.Tensor:
         """Psi input projections of the n latest own states, oldest first (n, B, 2, 2H)."""
@@ -211,6 +252,16 @@ class Controller:
         self, window: torch.Tensor, goal: torch.Tensor | None, gain: torch.Tensor | None
     ) -> tuple[torch.Tensor, ...]:
         assert self._h is not None
+        if self._fused is not None and self.batch <= self._fused_batch:
+            out = self._fused.step(
+                self.x.numpy(),
+                self._e.numpy(),
+                self._h.numpy(),
+                window.numpy(),
+                None if goal is None else goal.numpy(),
+                None if gain is None else gain.numpy(),
+            )
+            return tuple(torch.from_numpy(a) for a in out)
         if self._compiled is not None:
             try:
                 # contiguous: a target's window is a transposed view, and other strides recompile

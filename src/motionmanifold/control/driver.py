@@ -362,7 +362,7 @@ class Driver:
             for b in on_point:
                 pk = self._point_context(b)
                 states[b], projected[b] = pk.states, pk.projected
-            speed_pull = bool(on_speed) and self.speed.pull > 0
+            speed_pull = bool(on_speed) and max(self.speed.pull, self.speed.top_pull) > 0
             track_pull = bool(on_track) and self.track_gain > 0
             turn_pull = bool(on_turn) and max(self.heading_cfg.pull, self.heading_cfg.veer_pull) > 0
             gains = np.zeros(B)
@@ -372,7 +372,9 @@ class Driver:
                 sc, next_states = self._speed_states(x, c)
                 states[c], projected[c] = sc.states, sc.projected
                 if speed_pull:
-                    gains[c], goals[c] = self.speed.pull, next_states
+                    command = np.asarray([self.commanded_speed(int(b)) for b in c], dtype=np.float64)
+                    top = self.governor.top_pull(self.blend_speed[c], command, self.walked.mean()[c])
+                    gains[c], goals[c] = np.maximum(self.speed.pull, top), next_states
             target = ControlContext(states, projected)
             if track_pull:
                 gains[on_track] = self.track_gain
@@ -532,7 +534,7 @@ class Driver:
             one = torch.as_tensor(cmd.point, dtype=torch.float32, device=self.ctx.device)
             with torch.inference_mode():
                 states = one.expand(self.ctx.n, -1)
-                self._points[b] = ControlContext(states, self.controller.net.embed_window(states[None])[0])
+                self._points[b] = ControlContext(states, self.controller.project(states[None])[0])
         return self._points[b]
 
     def _speed_states(self, x: torch.Tensor, chars: NDArray[np.int64]) -> tuple[ControlContext, torch.Tensor]:
@@ -566,7 +568,7 @@ class Driver:
                 pw = weight[..., None].to(ctx.projected.dtype)
                 projected = torch.lerp(ctx.projected[hist[0]], ctx.projected[hist[1]], pw)
             else:
-                projected = self.controller.net.embed_window(states)
+                projected = self.controller.project(states)
             goal = torch.lerp(nxt[0], nxt[1], weight[:, :, 0])
         return ControlContext(states, projected), goal
 

@@ -152,8 +152,19 @@ class GPDecoder(nn.Module):
     def out_dim(self) -> int:
         return int(self.out_mean.shape[0])
 
-    def decode_mean(self, x: torch.Tensor) -> torch.Tensor:
-        """Pose mean K_x K^-1 Y (eq. 3), standardized, all D columns (constant ones at their value)."""
+    def mean_terms(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """What :meth:`decode_mean` computes with, for a step that computes it elsewhere
+        (dynamics/fused.py): ``(points, weights, bias)``, the pose mean of x being
+        ``bias + exp(max(a(x) @ points, log tiny)) @ weights`` (underflow to 0), where a(x) is
+        [x / l, -|x / l|^2 / 2, 1] (kernels.rbf_fused); in the decoder's dtype."""
+        self._mean_caches()
+        if self._Z_aug is None:
+            with torch.no_grad():
+                self._Z_aug = augmented_points(self.Z, self.params).contiguous()
+        assert self._W_full is not None and self._bias is not None
+        return self._Z_aug, self._W_full, self._bias
+
+    def _mean_caches(self) -> None:
         if self._W_full is None:
             # W spread over all D columns (zeros where a column is constant) and the constants as a
             # bias: one matmul and no scatter in the hot path of training
@@ -162,7 +173,11 @@ class GPDecoder(nn.Module):
             bias = self.out_mean.clone()
             bias[self.columns] = 0.0
             self._W_full, self._bias = W_full, bias
-        assert self._bias is not None
+
+    def decode_mean(self, x: torch.Tensor) -> torch.Tensor:
+        """Pose mean K_x K^-1 Y (eq. 3), standardized, all D columns (constant ones at their value)."""
+        self._mean_caches()
+        assert self._bias is not None and self._W_full is not None
         x = x.to(self.Z.dtype)
         p = self.params
         if (

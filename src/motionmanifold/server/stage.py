@@ -151,6 +151,7 @@ class Stage:
 
     def start(self) -> None:
         torch.set_num_threads(self.options.threads)
+        self.run.warm_up(self.options.precision)  # compile now, not in the first client's tick
         self._thread.start()
 
     def stop(self) -> None:

@@ -100,6 +100,7 @@ def main() -> None:
     p.add_argument("--align", default=SpeedConfig().align, choices=["nearest", "phase"])
     p.add_argument("--blend", default=SpeedConfig().blend, choices=["states", "projections"])
     p.add_argument("--pull", type=float, default=SpeedConfig().pull)
+    p.add_argument("--top-pull", type=float, default=SpeedConfig().top_pull)
     p.add_argument("--window", type=float, default=SpeedConfig().window, help="governor's window (s)")
     p.add_argument("--per-command", action="store_true", help="print every synthesis")
     p.add_argument("--no-baseline", action="store_true", help="skip the motion-matching rows")
@@ -123,6 +124,7 @@ def main() -> None:
         align=args.align,
         blend=args.blend,
         pull=args.pull,
+        top_pull=args.top_pull,
         extrapolate=args.extrapolate,
     )
     modes: list[tuple[str, Synthesizer]] = [

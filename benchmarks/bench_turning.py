@@ -4,7 +4,7 @@ hold, and do walk <-> run speed changes work?
     python benchmarks/bench_turning.py RUN [--recipe tracking] [--variant full] [--seconds 60]
         [--speeds 1.0 1.6 2.2] [--lead 0.3] [--engage 10] [--sharp 60] [--pull P] [--veer-pull P] [--ahead 1]
         [--figures DIR]
-        [--skip-held]
+        [--skip-held] [--top-pull P]
 
 RUN holds a fitted manifold of subject 16 (or any data with turning trials) and a trained DYN.
 Printed (aims of the issue "Beyond straight walking" in brackets):
@@ -32,6 +32,7 @@ import torch
 
 from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.heading import HeadingConfig
+from motionmanifold.control.speed import SpeedConfig
 from motionmanifold.control.styles import STRAIGHT, of_kind
 from motionmanifold.control.synthesis import SynthesisConfig
 from motionmanifold.dynamics.run import load_trained
@@ -69,6 +70,7 @@ def main() -> None:
     ap.add_argument("--skip-held", action="store_true")
     ap.add_argument("--choose", default=HeadingConfig.choose, choices=["speed", "turn"])
     ap.add_argument("--band", type=float, default=HeadingConfig.band)
+    ap.add_argument("--top-pull", type=float, default=SpeedConfig.top_pull)
     args = ap.parse_args()
     torch.set_num_threads(1)
     ctx = SynthesisContext.for_trained(load_trained(args.run, args.variant, recipe=args.recipe))
@@ -82,8 +84,8 @@ def main() -> None:
         choose=args.choose,
         band=args.band,
     )
-    config = SynthesisConfig(heading=heading)
-    print(f"run {args.run} ({args.variant}, {args.recipe}); {heading}")
+    config = SynthesisConfig(heading=heading, speed=SpeedConfig(top_pull=args.top_pull))
+    print(f"run {args.run} ({args.variant}, {args.recipe}); {heading}; {config.speed}")
 
     real = real_turns(ctx)
     print("\nreal 90-degree turns: trial, speed m/s, change deg, duration s, skating (feet locked)")

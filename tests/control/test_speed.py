@@ -92,6 +92,17 @@ def test_governor_corrects_a_biased_response_and_stops_at_the_range() -> None:
     assert gov.blend_speed(np.array([0]), np.array([1.3]), np.array([0.5]))[0] == pytest.approx(1.3)
 
 
+def test_the_top_pull_works_only_at_the_top_of_the_range_in_proportion_to_the_shortfall() -> None:
+    gov = SpeedGovernor(4, 60.0, SpeedConfig(top_pull=0.8), SpeedMap.of([0.9, 1.9]))
+    blend = np.array([1.9, 1.9, 1.9, 1.5])
+    command = np.array([2.0, 2.0, 2.0, 2.0])
+    walked = np.array([1.7, 1.9, 2.1, 1.0])  # 15% short, 5% short, faster, short below the top
+    np.testing.assert_allclose(gov.top_pull(blend, command, walked), [0.8, 0.4, 0.0, 0.0])
+    assert gov.top_pull(blend[:1], command[:1], np.array([np.nan]))[0] == 0.0  # no speed walked yet
+    with pytest.raises(MotionManifoldError, match="top pull"):
+        SpeedConfig(top_pull=1.5)
+
+
 @pytest.mark.parametrize("align", ["nearest", "phase"])
 def test_speed_control_states_blend_the_bracketing_trials_windows(
     trained: TrainedDynamics, align: str
@@ -173,3 +184,33 @@ def test_a_ramp_given_again_starts_again_and_the_governor_resets_only_from_other
     assert np.isnan(driver.blend_speed[0])  # not under a speed command any more
     driver.command(0, SpeedCommand(SpeedTarget.hold(b), "b"))  # from a track: the integral restarts
     assert driver.governor.offset[0] == 0.0
+
+
+def test_the_top_pull_reaches_the_controller_only_while_the_governor_is_at_the_top(
+    trained: TrainedDynamics, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A command at the top of the range that the character has not reached: the controller gets a
+    pull to the fastest trial's next row; a command inside the range gets none."""
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    hist = torch.cat([ctx.history(Start("07_04", 0.3))[None]] * 2)
+    driver = Driver(ctx, hist, speed=SpeedConfig(top_pull=1.0))
+    seen: list[torch.Tensor] = []
+    step = driver.controller.step
+
+    def spy(target: object = None, mask: object = None, pull: object = None) -> object:
+        seen.append(torch.zeros(2) if pull is None else pull[1].clone())  # type: ignore[index]
+        return step(target, mask, pull)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(driver.controller, "step", spy)
+    lo, hi = ctx.speeds.low, ctx.speeds.high
+    driver.command(0, SpeedCommand(SpeedTarget.hold(hi), "top"))
+    driver.command(1, SpeedCommand(SpeedTarget.hold((lo + hi) / 2), "middle"))
+    for _ in range(39):
+        driver.step()
+    walked = driver.walked.mean()[0]  # what the 40th step's governor and pull see
+    driver.step()
+    gains = torch.stack(seen)
+    assert (gains[:, 1] == 0).all()  # inside the range: the governor alone
+    at_top = driver.blend_speed[0] >= hi - 1e-9
+    assert at_top and walked < hi  # the tiny model does not reach its fastest trial
+    assert float(gains[-1, 0]) == pytest.approx(min(1.0, (hi - walked) / (0.1 * hi)), rel=1e-5)

@@ -44,6 +44,12 @@ class SpeedConfig:
     # like SynthesisConfig.track_gain for a trial: each new state moves this fraction of the way
     # to the blend of the two windows' next rows (0: DYN alone)
     pull: float = 0.0
+    # a pull that works only where the governor cannot: while the blend is held at the top of the
+    # range (the fastest trial alone) and the character is still slower than commanded, each new
+    # state moves up to this fraction of the way to the fastest trial's next row, in proportion to
+    # the shortfall (full from 10% of the command). Subject 16's 4 m/s runs otherwise settle near
+    # 3.2 m/s; benchmarks/bench_turning.py
+    top_pull: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.gain) and self.gain >= 0):
@@ -54,6 +60,8 @@ class SpeedConfig:
             raise MotionManifoldError(f"speed blend must be states or projections, got {self.blend!r}")
         if not 0.0 <= self.pull <= 1.0:
             raise MotionManifoldError(f"speed pull must be in [0, 1], got {self.pull}")
+        if not 0.0 <= self.top_pull <= 1.0:
+            raise MotionManifoldError(f"speed top pull must be in [0, 1], got {self.top_pull}")
         if self.align not in ("nearest", "phase"):
             raise MotionManifoldError(f"speed alignment must be nearest or phase, got {self.align!r}")
         if not (math.isfinite(self.margin) and self.margin >= 0):
@@ -239,3 +247,10 @@ class SpeedGovernor:
         blend = np.clip(command + self.offset[chars], lo, hi)
         self.offset[chars] = blend - command  # anti-windup: the integral stops at the bounds
         return np.asarray(blend, dtype=np.float64)
+
+    def top_pull(self, blend: Array, command: Array, walked: Array) -> Array:
+        """SpeedConfig.top_pull's gain for characters blended at ``blend`` (from blend_speed),
+        commanded ``command`` and walking ``walked`` (all (len(chars),)): 0 below the top bound."""
+        shortfall = np.where(np.isfinite(walked), (command - walked) / (0.1 * command), 0.0)
+        at_top = blend >= self.bounds[1] - 1e-9
+        return np.where(at_top, self.cfg.top_pull * np.clip(shortfall, 0.0, 1.0), 0.0)

@@ -44,6 +44,22 @@ def gp(inducing: int = 0) -> PoseDecoder:
     return make_decoder(X, Y, p, Z)
 
 
+def float32_bound(exact: PoseDecoder, x: np.ndarray) -> np.ndarray:
+    """First-order bound (B, D) on the pose error of a float32 copy of ``exact`` at x: each log
+    kernel a(x) . z_i is a dot product of d + 2 float32 terms (relative error up to (d + 4) eps on
+    the sum of their magnitudes S_i, and the exp passes it on: dk_i <= k_i (d + 4) eps S_i), each
+    weight is rounded (eps |W_i|), and the sum of the products adds eps |mean| per term."""
+    points, weights, _ = (t.numpy() for t in exact.mean_terms())  # type: ignore[attr-defined]
+    ls = exact.params.lengthscales.numpy()  # type: ignore[attr-defined]
+    a = x.astype(np.float64) / ls
+    aug = np.c_[a, -0.5 * (a * a).sum(1), np.ones(len(a))]
+    k = np.exp(aug @ points)
+    S = np.abs(aug) @ np.abs(points)
+    eps = float(np.finfo(np.float32).eps)
+    d = x.shape[1]
+    return np.asarray(((k * S * (d + 4) + 2 * k) @ np.abs(weights)) * eps + 1e-7)
+
+
 def model(cfg: NetworkConfig) -> DYN:
     torch.manual_seed(0)
     m = DYN(D_LATENT, D_POSE, cfg).eval()
@@ -112,11 +128,14 @@ def test_one_fused_step_is_the_torch_step(cfg: NetworkConfig, decoder: str, batc
             if exact is None:
                 np.testing.assert_allclose(got_pose, want_pose, atol=1e-5, rtol=1e-5)
             else:
-                # a float32 GP copy: the two compute its kernel in float32 and sum it in another
-                # order, so they differ by the copy's own error; against the float64 decoder, the
-                # fused copy's error is of the size of torch's
+                # a float32 GP copy: torch and the fused step compute its kernel in float32 in
+                # another order, so they differ by the copy's own error. Both must be within the
+                # first-order bound of that error against the float64 decoder (which does not hang
+                # on either's rounding: under MKL_CBWR=AVX2 torch's error here is half of this one's)
                 ref = exact.decode_mean(xt).numpy()
-                assert np.abs(got_pose - ref).max() <= 2 * np.abs(want_pose - ref).max() + 1e-6
+                bound = float32_bound(exact, got_x)
+                assert (np.abs(got_pose - ref) <= bound).all()
+                assert (np.abs(want_pose - ref) <= bound).all()  # the bound is not too tight
             want_e, want_gi = net.embed(xt, torch.from_numpy(got_pose))
             np.testing.assert_allclose(got_e, want_e.numpy(), atol=1e-5, rtol=1e-5)
             np.testing.assert_allclose(got_gi, want_gi.numpy(), atol=1e-5, rtol=1e-5)

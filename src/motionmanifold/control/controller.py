@@ -186,8 +186,9 @@ class Controller:
         window: beyond SMALL_BATCH states its products call BLAS, whose threads then compete with
         torch's: a batch of 16 under speed commands took 31.6 ms a step instead of 11)."""
         rows = states.numel() // max(states.shape[-1], 1)
-        if self._fused is None or self.batch > self._fused_batch or rows > SMALL_BATCH:
+        if self.backend != "fused" or rows > SMALL_BATCH:
             return self.net.embed_window(states)
+        assert self._fused is not None
         flat = states.reshape(-1, states.shape[-1]).to(torch.float32)
         out = torch.from_numpy(self._fused.project(flat.numpy()))
         return out.reshape(*states.shape[:-1], *out.shape[1:])
@@ -252,7 +253,8 @@ class Controller:
         self, window: torch.Tensor, goal: torch.Tensor | None, gain: torch.Tensor | None
     ) -> tuple[torch.Tensor, ...]:
         assert self._h is not None
-        if self._fused is not None and self.batch <= self._fused_batch:
+        if self.backend == "fused":
+            assert self._fused is not None
             out = self._fused.step(
                 self.x.numpy(),
                 self._e.numpy(),

@@ -369,12 +369,10 @@ class Driver:
             goals = torch.zeros_like(x) if speed_pull or track_pull or turn_pull else x
             if on_speed:
                 c = np.asarray(on_speed, dtype=np.int64)
-                sc, next_states = self._speed_states(x, c)
+                sc, next_states, speed_gains = self._speed_states(x, c)
                 states[c], projected[c] = sc.states, sc.projected
                 if speed_pull:
-                    command = np.asarray([self.commanded_speed(int(b)) for b in c], dtype=np.float64)
-                    top = self.governor.top_pull(self.blend_speed[c], command, self.walked.mean()[c])
-                    gains[c], goals[c] = np.maximum(self.speed.pull, top), next_states
+                    gains[c], goals[c] = speed_gains, next_states
             target = ControlContext(states, projected)
             if track_pull:
                 gains[on_track] = self.track_gain
@@ -537,12 +535,17 @@ class Driver:
                 self._points[b] = ControlContext(states, self.controller.project(states[None])[0])
         return self._points[b]
 
-    def _speed_states(self, x: torch.Tensor, chars: NDArray[np.int64]) -> tuple[ControlContext, torch.Tensor]:
+    def _speed_states(
+        self, x: torch.Tensor, chars: NDArray[np.int64]
+    ) -> tuple[ControlContext, torch.Tensor, NDArray[np.float64]]:
         """Control states of speed-commanded characters (the blend of the bracketing trials'
-        windows) and the blend of the windows' next rows (what SpeedConfig.pull pulls to)."""
+        windows), the blend of the windows' next rows (what SpeedConfig.pull pulls to) and the
+        gain of that pull (SpeedConfig.pull, or top_pull's where larger)."""
         ctx = self.ctx
         command = np.asarray([self.commanded_speed(int(b)) for b in chars], dtype=np.float64)
-        blend = self.governor.blend_speed(chars, command, self.walked.mean()[chars])
+        walked = self.walked.mean()[chars]
+        blend = self.governor.blend_speed(chars, command, walked)
+        gains = np.maximum(self.speed.pull, self.governor.top_pull(blend, command, walked))
         self.blend_speed[chars] = blend
         slow, fast, w = ctx.speeds.bracket(blend)
         xc = x[torch.as_tensor(chars, device=ctx.device)]
@@ -570,7 +573,7 @@ class Driver:
             else:
                 projected = self.controller.project(states)
             goal = torch.lerp(nxt[0], nxt[1], weight[:, :, 0])
-        return ControlContext(states, projected), goal
+        return ControlContext(states, projected), goal, gains
 
     def _track_rows(
         self, x: torch.Tensor, chars: Sequence[int], track: NDArray[np.int64]

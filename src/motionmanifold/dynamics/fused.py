@@ -153,26 +153,41 @@ def _gru_cell(  # pragma: no cover - compiled
     gh = np.empty((B, 3 * H), np.float32)
     _matmul(inp, w_ih, gi, small)
     _matmul(h, w_hh, gh, small)
-    pre = np.empty(B * 2 * H)
+    rz = np.empty((B, 2 * H))
+    n_in = np.empty((B, H))
+    hn = np.empty((B, H))
     for b in range(B):
         for j in range(2 * H):
-            pre[b * 2 * H + j] = -(np.float64(gi[b, j]) + b_ih[j] + gh[b, j] + b_hh[j])
-    _exp_inplace(pre)
-    y = np.empty(B * H)
-    for b in range(B):
+            rz[b, j] = np.float64(gi[b, j]) + b_ih[j] + gh[b, j] + b_hh[j]
         for j in range(H):
-            r = 1.0 / (1.0 + pre[b * 2 * H + j])
-            y[b * H + j] = 2.0 * (
-                np.float64(gi[b, 2 * H + j])
-                + b_ih[2 * H + j]
-                + r * (np.float64(gh[b, 2 * H + j]) + b_hh[2 * H + j])
-            )
+            n_in[b, j] = np.float64(gi[b, 2 * H + j]) + b_ih[2 * H + j]
+            hn[b, j] = np.float64(gh[b, 2 * H + j]) + b_hh[2 * H + j]
+    _gates(rz, n_in, hn, h, out)
+
+
+@_jit
+def _gates(  # pragma: no cover - compiled
+    rz: np.ndarray, n_in: np.ndarray, hn: np.ndarray, h: np.ndarray, out: np.ndarray
+) -> None:
+    """A GRU's gates from its pre-activations (M rows): r, z = sigmoid(rz) (M, 2H), the candidate
+    tanh(n_in + r * hn) and out = cand + z (h - cand), in float64 (exp of both r and z in one call)."""
+    M, H = h.shape
+    e = np.empty(M * 2 * H)
+    for m in range(M):
+        for j in range(2 * H):
+            e[m * 2 * H + j] = -rz[m, j]
+    _exp_inplace(e)
+    y = np.empty(M * H)
+    for m in range(M):
+        for j in range(H):
+            r = 1.0 / (1.0 + e[m * 2 * H + j])
+            y[m * H + j] = 2.0 * (n_in[m, j] + r * hn[m, j])
     _exp_inplace(y)
-    for b in range(B):
+    for m in range(M):
         for j in range(H):
-            z = 1.0 / (1.0 + pre[b * 2 * H + H + j])
-            c = 1.0 - 2.0 / (1.0 + y[b * H + j])  # tanh
-            out[b, j] = c + z * (np.float64(h[b, j]) - c)
+            z = 1.0 / (1.0 + e[m * 2 * H + H + j])
+            c = 1.0 - 2.0 / (1.0 + y[m * H + j])  # tanh
+            out[m, j] = c + z * (np.float64(h[m, j]) - c)
 
 
 @_jit
@@ -197,39 +212,28 @@ def _advance(  # pragma: no cover - compiled
     n, B = window.shape[0], window.shape[1]
     hh = w_psi.shape[1]
     outs = np.empty((n, 2, B, hh), np.float32)  # [t, 0]: forward at t; [t, 1]: reverse's t-th step
-    h0 = np.zeros((B, hh), np.float32)
-    g = np.empty((2, B, 3 * hh), np.float32)  # h W_hh of both directions
-    pre = np.empty(2 * B * 2 * hh)
-    y = np.empty(2 * B * hh)
+    g = np.empty((B, 3 * hh), np.float32)
+    # both directions' rows (2B) of each recurrence step, gated in one call
+    rz = np.empty((2 * B, 2 * hh))
+    n_in = np.empty((2 * B, hh))
+    hn = np.empty((2 * B, hh))
+    hp = np.zeros((2 * B, hh), np.float32)
+    step = np.empty((2 * B, hh), np.float32)
     for t in range(n):
         for dr in range(2):
             src = t if dr == 0 else n - 1 - t
-            hp = h0 if t == 0 else outs[t - 1, dr]
-            _matmul(hp, w_psi[dr], g[dr], small)
+            _matmul(hp[dr * B : (dr + 1) * B], w_psi[dr], g, small)
             for b in range(B):
-                base = (dr * B + b) * 2 * hh
+                m = dr * B + b
                 for j in range(2 * hh):
-                    pre[base + j] = -(np.float64(window[src, b, dr, j]) + g[dr, b, j])
-        _exp_inplace(pre)  # both directions' r and z gates at once
-        for dr in range(2):
-            src = t if dr == 0 else n - 1 - t
-            for b in range(B):
-                base = (dr * B + b) * 2 * hh
+                    rz[m, j] = np.float64(window[src, b, dr, j]) + g[b, j]
                 for j in range(hh):
-                    r = 1.0 / (1.0 + pre[base + j])
-                    y[(dr * B + b) * hh + j] = 2.0 * (
-                        np.float64(window[src, b, dr, 3 * hh + j])
-                        + r * (np.float64(window[src, b, dr, 2 * hh + j]) + g[dr, b, 2 * hh + j])
-                    )
-        _exp_inplace(y)
+                    n_in[m, j] = window[src, b, dr, 3 * hh + j]
+                    hn[m, j] = np.float64(window[src, b, dr, 2 * hh + j]) + g[b, 2 * hh + j]
+        _gates(rz, n_in, hn, hp, step)
+        hp[:] = step
         for dr in range(2):
-            hp = h0 if t == 0 else outs[t - 1, dr]
-            for b in range(B):
-                base = (dr * B + b) * 2 * hh
-                for j in range(hh):
-                    z = 1.0 / (1.0 + pre[base + hh + j])
-                    c = 1.0 - 2.0 / (1.0 + y[(dr * B + b) * hh + j])
-                    outs[t, dr, b, j] = c + z * (np.float64(hp[b, j]) - c)
+            outs[t, dr] = step[dr * B : (dr + 1) * B]
     _gru_cell(e, h[0], phi0[0], phi0[1], phi0[2], phi0[3], h_out[0], small)
     _gru_cell(h_out[0], h[1], phi1[0], phi1[1], phi1[2], phi1[3], h_out[1], small)
     q = h_out[1]

@@ -2,11 +2,11 @@
 
     python benchmarks/bench_speed.py RUN [--recipe tracking] [--variant full] [--frames 1500]
         [--commands 0.95 1.0 ...] [--starts 07_04@0.3 07_12@0.3] [--gain 0.8] [--window 1] [--open-loop]
-        [--align nearest|phase] [--blend states|projections] [--pull P] [--per-command]
-        [--extrapolate] [--no-baseline]
+        [--align nearest|phase] [--blend states|projections] [--pull P] [--warp W] [--also-warp W ...]
+        [--per-command] [--extrapolate] [--no-baseline] [--map]
 
 RUN holds a fitted manifold and a trained DYN. Printed, for the governed blend (and with
-``--open-loop`` for the blend alone, no feedback on the walked speed):
+``--open-loop`` for the blend alone, no feedback on the walked speed and no warp):
 - held speeds: each command (default 0.95, 1.00, ..., 1.85 m/s) from each start, held from frame
   300 to --frames: the mean forward speed of the last 10 s against the command (the aim: within
   0.05 m/s for every command), the settling time to within 0.1 m/s of it (aim <= 90 frames, 1.5 s;
@@ -17,6 +17,10 @@ RUN holds a fitted manifold and a trained DYN. Printed, for the governed blend (
   command 0.5 s earlier, over the ramp and the second after it (aim <= 0.1 m/s);
 - the cost: seconds per synthesized frame per character of the batched synthesis;
 - the same for the motion-matching baseline (control/matching.py) unless ``--no-baseline``.
+``--warp W``: SpeedConfig.warp (default 0.15: the gait time-warped by up to 1 +- W; 0: the
+governor alone); ``--also-warp W ...``: more rows of the governed blend with these warps, side by
+side. ``--map``: first, the map the governor drives: the speed walked (mean of the last 10 s)
+under the blend alone held at 101 blend speeds across the trials' range, from the first start.
 For the held-out test, fit a run with ``fit --exclude 07_08``, train it, and pass ``--commands 1.35``.
 """
 
@@ -32,7 +36,7 @@ import torch
 
 from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.matching import MatchingConfig
-from motionmanifold.control.schedule import parse_start
+from motionmanifold.control.schedule import Start, parse_start
 from motionmanifold.control.speed import SpeedConfig
 from motionmanifold.control.synthesis import SynthesisConfig
 from motionmanifold.dynamics.run import load_trained
@@ -46,6 +50,7 @@ from motionmanifold.evaluation.speed import (
     ramp_frames,
     ramps,
 )
+from motionmanifold.evaluation.speed import label as start_label
 from motionmanifold.evaluation.steering import RealGait
 
 DEFAULT_COMMANDS = [round(0.95 + 0.05 * k, 2) for k in range(19)]
@@ -87,6 +92,28 @@ def held_summary(
     ]
 
 
+def blend_map(ctx: SynthesisContext, real: RealGait, start: Start, frames: int, cfg: SpeedConfig) -> None:
+    """The blend alone held at 101 speeds across the trials' range: the speed walked over the
+    last 10 s of each, and the gaits it falls into."""
+    lo, hi = ctx.speeds.low, ctx.speeds.high
+    blends = np.linspace(lo, hi, 101)
+    blends[0], blends[-1] = lo, hi  # exactly the range: the refusal is of anything beyond it
+    synth = dyn_synthesizer(ctx, SynthesisConfig(speed=cfg))
+    rows = held_speeds(ctx.latent.frames, real, synth, [start], blends, frames)
+    walked = np.array([r.tail_speed for r in rows])
+    print(f"the blend alone, held from frame 300 at {len(blends)} blend speeds from {start_label(start)}:")
+    for i in range(0, len(blends), 10):
+        pairs = zip(blends[i : i + 10], walked[i : i + 10], strict=True)
+        part = "  ".join(f"{b:.3f}:{w:.3f}" for b, w in pairs)
+        print(f"  {part}")
+    falls = int((np.diff(walked) < 0).sum())
+    jumps = np.abs(np.diff(walked))
+    print(
+        f"  walked speed falls between {falls} of {len(blends) - 1} neighbouring blends; the largest "
+        f"change between neighbours ({blends[1] - blends[0]:.3f} m/s apart) is {jumps.max():.3f} m/s"
+    )
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", type=Path)
@@ -101,6 +128,9 @@ def main() -> None:
     p.add_argument("--blend", default=SpeedConfig().blend, choices=["states", "projections"])
     p.add_argument("--pull", type=float, default=SpeedConfig().pull)
     p.add_argument("--top-pull", type=float, default=SpeedConfig().top_pull)
+    p.add_argument("--warp", type=float, default=SpeedConfig().warp, help="SpeedConfig.warp")
+    p.add_argument("--also-warp", type=float, nargs="*", default=[], help="more rows with these warps")
+    p.add_argument("--map", action="store_true", help="the blend alone's walked speed per blend speed")
     p.add_argument("--window", type=float, default=SpeedConfig().window, help="governor's window (s)")
     p.add_argument("--per-command", action="store_true", help="print every synthesis")
     p.add_argument("--no-baseline", action="store_true", help="skip the motion-matching rows")
@@ -125,13 +155,19 @@ def main() -> None:
         blend=args.blend,
         pull=args.pull,
         top_pull=args.top_pull,
+        warp=args.warp,
         extrapolate=args.extrapolate,
     )
+    if args.map:
+        blend_map(ctx, real, starts[0], args.frames, replace(base, feedback=False, warp=0.0))
     modes: list[tuple[str, Synthesizer]] = [
-        ("governed blend", dyn_synthesizer(ctx, SynthesisConfig(speed=base)))
+        (f"governed blend (warp {base.warp:g})", dyn_synthesizer(ctx, SynthesisConfig(speed=base)))
     ]
+    for w in args.also_warp:
+        warped = SynthesisConfig(speed=replace(base, warp=w))
+        modes.append((f"governed blend (warp {w:g})", dyn_synthesizer(ctx, warped)))
     if args.open_loop:
-        open_loop = SynthesisConfig(speed=replace(base, feedback=False))
+        open_loop = SynthesisConfig(speed=replace(base, feedback=False, warp=0.0))
         modes.append(("blend alone (open loop)", dyn_synthesizer(ctx, open_loop)))
     if not args.no_baseline:
         mm_cfg = MatchingConfig(trajectory_weight=args.mm_trajectory_weight)
@@ -155,7 +191,7 @@ def main() -> None:
         for r in ramps(frames, synth, starts, [(1.0, 1.8), (1.8, 1.0)], length):
             print(
                 f"  ramp {r.from_speed:.1f} -> {r.to_speed:.1f} m/s over 4 s from {r.start}: "
-                f"RMS {r.rms:.3f} m/s"
+                f"RMS {r.rms:.3f} m/s (against the command without the lag: {r.rms_no_lag:.3f})"
             )
 
 

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from .control.speed import SpeedConfig
 from .errors import MotionManifoldError
 
 if TYPE_CHECKING:
@@ -410,6 +411,13 @@ def synthesize(
             "expect a worse gait)."
         ),
     ] = False,
+    warp: Annotated[
+        float,
+        typer.Option(
+            help="Beyond the paper: under a speed target, play the gait up to 1 +- WARP times "
+            "faster or slower than DYN steps it, to meet speeds between the trained gaits (0: off).",
+        ),
+    ] = SpeedConfig.warp,
     foot_lock: Annotated[
         bool,
         typer.Option(
@@ -423,13 +431,15 @@ def synthesize(
     """Synthesize motion with default and target control (the paper's Algorithm 1)."""
     from .control.run import SynthesizeOptions, synthesize_run
     from .control.schedule import parse_control, parse_start
-    from .control.speed import SpeedConfig
     from .control.synthesis import SynthesisConfig
     from .features.footlock import FootLockConfig
 
     _check_device(device)
     synthesis = SynthesisConfig(
-        frames=frames, default=default, track_gain=track_gain, speed=SpeedConfig(extrapolate=extrapolate)
+        frames=frames,
+        default=default,
+        track_gain=track_gain,
+        speed=SpeedConfig(extrapolate=extrapolate, warp=warp),
     )
     if reset_every is not None:
         synthesis = dataclasses.replace(synthesis, reset_every=reset_every)

@@ -8,9 +8,17 @@ import pytest
 import torch
 
 from motionmanifold.control.context import SynthesisContext
-from motionmanifold.control.driver import Driver, SpeedCommand, TrackCommand
+from motionmanifold.control.driver import ROOT_MOTION, Driver, SpeedCommand, TrackCommand
 from motionmanifold.control.schedule import ControlSegment, Start, parse_control
-from motionmanifold.control.speed import SpeedConfig, SpeedGovernor, SpeedMap, SpeedTarget, WalkedSpeed
+from motionmanifold.control.speed import (
+    LatentSpan,
+    SpeedConfig,
+    SpeedGovernor,
+    SpeedMap,
+    SpeedTarget,
+    WalkedSpeed,
+    span_moved,
+)
 from motionmanifold.control.synthesis import SynthesisConfig, synthesize
 from motionmanifold.dynamics.run import TrainedDynamics
 from motionmanifold.errors import MotionManifoldError
@@ -72,7 +80,7 @@ def plant(blend: float, walked: float, fps: float) -> float:
 
 
 def test_governor_corrects_a_biased_response_and_stops_at_the_range() -> None:
-    fps, cfg = 60.0, SpeedConfig(gain=0.8)
+    fps, cfg = 60.0, SpeedConfig(gain=0.8, warp=0.0)  # the governor alone
     m = SpeedMap.of([0.9, 1.9])
     for command in (1.1, 1.3, 1.5):  # blend speeds 1.25, 1.5, 1.75: inside the range
         gov, walked = SpeedGovernor(1, fps, cfg, m), 1.0
@@ -193,7 +201,7 @@ def test_the_top_pull_reaches_the_controller_only_while_the_governor_is_at_the_t
     pull to the fastest trial's next row; a command inside the range gets none."""
     ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
     hist = torch.cat([ctx.history(Start("07_04", 0.3))[None]] * 2)
-    driver = Driver(ctx, hist, speed=SpeedConfig(top_pull=1.0))
+    driver = Driver(ctx, hist, speed=SpeedConfig(top_pull=1.0, warp=0.0))  # no warp's pull to x_t
     seen: list[torch.Tensor] = []
     step = driver.controller.step
 
@@ -214,3 +222,126 @@ def test_the_top_pull_reaches_the_controller_only_while_the_governor_is_at_the_t
     at_top = driver.blend_speed[0] >= hi - 1e-9
     assert at_top and walked < hi  # the tiny model does not reach its fastest trial
     assert float(gains[-1, 0]) == pytest.approx(min(1.0, (hi - walked) / (0.1 * hi)), rel=1e-5)
+
+
+def test_the_governor_leaves_to_the_warp_what_the_warp_can_take_up() -> None:
+    """Under a warp of 0.1 the governor integrates only the error beyond half its reach (5% of the
+    command), and all of it for a character the warp does not play."""
+    fps, m = 60.0, SpeedMap.of([0.9, 1.9])
+    gov = SpeedGovernor(3, fps, SpeedConfig(gain=0.8, warp=0.1), m)
+    chars, command = np.arange(3), np.full(3, 1.5)
+    walked = np.array([1.46, 1.3, 1.3])  # inside the band; 0.2 short; 0.2 short and not warped
+    gov.blend_speed(chars, command, walked, np.array([True, True, False]))
+    np.testing.assert_allclose(gov.offset, [0.0, 0.8 * (0.2 - 0.075) / fps, 0.8 * 0.2 / fps])
+    gov.blend_speed(chars, command, np.array([1.7, 1.7, 1.7]))  # None: all warped; too fast now
+    assert gov.offset[0] == pytest.approx(-0.8 * (0.2 - 0.075) / fps)
+
+
+def test_the_warp_rate_is_the_command_over_the_unwarped_speed_within_its_reach() -> None:
+    m = SpeedMap.of([0.9, 1.9])
+    gov = SpeedGovernor(1, 60.0, SpeedConfig(warp=0.15), m)
+    command = np.full(5, 1.2)
+    walked = np.array([1.2, 1.25, 1.0, 1.5, np.nan])
+    np.testing.assert_allclose(gov.rate(command, walked), [1.0, 1.2 / 1.25, 1.15, 0.85, 1.0])
+    off = SpeedGovernor(1, 60.0, SpeedConfig(warp=0.0), m)
+    np.testing.assert_array_equal(off.rate(command, walked), np.ones(5))
+    for bad in (-0.1, 0.5, float("nan")):
+        with pytest.raises(MotionManifoldError, match="speed warp"):
+            SpeedConfig(warp=bad)
+    with pytest.raises(MotionManifoldError, match="warp window"):
+        SpeedConfig(warp_window=0.0)
+
+
+def test_a_latent_span_is_how_far_each_character_moved_and_splits_and_joins() -> None:
+    span = LatentSpan(np.zeros((2, 2)), length=3)
+    assert span.moved() == pytest.approx([0.0, 0.0])
+    for t in range(1, 6):  # character 0 walks 1 a frame along x, character 1 jitters on the spot
+        span.observe(np.array([[float(t), 0.0], [0.0, 0.1 * (-1) ** t]]))
+    assert span.moved() == pytest.approx([3.0, 0.2])  # from frame 2 to 5
+    one = span.take(np.array([1]))
+    assert one.moved() == pytest.approx([0.2])
+    other = LatentSpan(np.zeros((1, 2)), length=3)
+    other.observe(np.array([[0.0, 5.0]]))  # a different slot than span's: extend rotates it on
+    span.extend(other)
+    assert span.moved() == pytest.approx([3.0, 0.2, 5.0])
+    span.observe(np.array([[6.0, 0.0], [0.0, 0.1], [0.0, 6.0]]))
+    assert span.moved() == pytest.approx([3.0, 0.2, 6.0])
+    with pytest.raises(MotionManifoldError, match="different lengths"):
+        span.extend(LatentSpan(np.zeros((1, 2)), length=2))
+    # the training trials' reference: a trial walking 0.5 a frame, another too short to count
+    X = np.concatenate([np.arange(10.0)[:, None] * [0.5, 0.0], np.zeros((2, 2))])
+    assert span_moved(X, (0, 10, 12), 4) == pytest.approx(2.0)
+    with pytest.raises(MotionManifoldError, match="longer than 20 frames"):
+        span_moved(X, (0, 10, 12), 20)
+
+
+def _warp_spy(
+    driver: Driver, monkeypatch: pytest.MonkeyPatch
+) -> list[tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor] | None, torch.Tensor]]:
+    """Each controller step's (state before it, pull, the controller's own pose)."""
+    seen: list[tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor] | None, torch.Tensor]] = []
+    step = driver.controller.step
+
+    def spy(target: object = None, mask: object = None, pull: object = None) -> object:
+        x = driver.controller.x.clone()
+        frame = step(target, mask, pull)  # type: ignore[arg-type]
+        kept = None if pull is None else (pull[0].clone(), pull[1].clone())  # type: ignore[index]
+        seen.append((x, kept, frame.pose.clone()))
+        return frame
+
+    monkeypatch.setattr(driver.controller, "step", spy)
+    return seen
+
+
+def test_a_warped_character_steps_rate_times_dyns_step_and_its_root_rate_times_its_motion(
+    trained: TrainedDynamics, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Character 0 under a speed command it walks far from (the rate clamps at 1 + warp); 1 under
+    default control. The warp reaches the controller as a pull to the state it steps from, by
+    1 - rate; the frame's root moves rate times the pose's decoded root motion; the governor and
+    the rate see the unwarped speed."""
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    hist = torch.cat([ctx.history(Start("07_04", 0.3))[None]] * 2)
+    driver = Driver(ctx, hist, speed=SpeedConfig(warp=0.15))
+    monkeypatch.setattr(driver.span, "moved", lambda: np.full(2, 1e3))  # both walk a gait
+    seen = _warp_spy(driver, monkeypatch)
+    driver.command(0, SpeedCommand(SpeedTarget.hold(ctx.speeds.high), "fast"))
+    stats = ctx.latent.frames.stats
+    cols = list(ROOT_MOTION)
+    for _ in range(20):
+        frame = driver.step()
+        x, pull, raw = seen[-1]
+        rate = driver.rate.copy()
+        assert rate[1] == 1.0 and 1.0 <= rate[0] <= 1.15
+        assert pull is not None
+        assert torch.equal(pull[0][0], x[0]) and float(pull[1][0]) == pytest.approx(1.0 - rate[0], abs=1e-6)
+        assert float(pull[1][1]) == 0.0
+        metres = (frame.pose[:, cols].double().numpy()) * stats.std[cols] + stats.mean[cols]
+        decoded = (raw[:, cols].double().numpy()) * stats.std[cols] + stats.mean[cols]
+        np.testing.assert_allclose(metres, decoded * rate[:, None], rtol=1e-5, atol=1e-5)
+        others = [c for c in range(raw.shape[1]) if c not in cols]
+        assert torch.equal(frame.pose[:, others], raw[:, others])
+    assert rate[0] == pytest.approx(1.15)  # the tiny model walks far slower than the fastest trial
+    # the speed walked is the warped one; what the rate went by, the unwarped one
+    assert driver.walked_speed()[0] > driver.net_walked.mean()[0]
+
+
+def test_a_frozen_character_is_not_warped_and_the_governor_takes_all_of_its_error(
+    trained: TrainedDynamics, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    driver = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], speed=SpeedConfig(warp=0.15))
+    monkeypatch.setattr(driver.span, "moved", lambda: np.zeros(1))  # it stays where it is
+    seen = _warp_spy(driver, monkeypatch)
+    command = ctx.speeds.high
+    driver.command(0, SpeedCommand(SpeedTarget.hold(command), "fast"))
+    for _ in range(5):
+        walked = float(driver.net_walked.mean()[0])
+        before = float(driver.governor.offset[0])
+        driver.step()
+        assert driver.rate[0] == 1.0
+        pull = seen[-1][1]
+        assert pull is None or float(pull[1][0]) == 0.0
+        # the whole error, no band left to a warp (within the range's clamp)
+        expect = min(before + 0.8 * (command - walked) / 60.0, ctx.speeds.high - command)
+        assert float(driver.governor.offset[0]) == pytest.approx(expect, abs=1e-9)

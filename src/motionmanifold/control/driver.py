@@ -35,11 +35,14 @@ from ..features.pose import FORWARD, LATERAL, YAW_RATE
 from .context import SynthesisContext
 from .controller import ControlContext, Controller, Frame
 from .heading import HeadingConfig, HeadingTarget, steer, wrap, wrapped_degrees
-from .speed import SpeedConfig, SpeedGovernor, SpeedTarget, WalkedSpeed
+from .speed import LatentSpan, SpeedConfig, SpeedGovernor, SpeedTarget, WalkedSpeed, span_moved
 from .styles import STOP, STRAIGHT, TURN, VEER, nearest_in_speed, of_kind
 
 Array = NDArray[np.float64]
 ROOT_MOTION = (FORWARD, LATERAL, YAW_RATE)  # the pose columns that move the root
+# a character whose state moved less than this share of what the training trials' moves in
+# SPAN seconds (median) stands frozen, or jitters on the spot: it does not walk a gait
+FROZEN, SPAN = 0.25, 0.25
 
 
 @dataclass(frozen=True)
@@ -116,6 +119,16 @@ class Driver:
         self._root_motion = torch.as_tensor(ctx.latent.frames.Y[:, list(ROOT_MOTION)])
         self._governor: SpeedGovernor | None = None
         self.walked = WalkedSpeed(B, max(1, round(self.speed.window * ctx.latent.frames.fps)))
+        # the same in the network's own time (unwarped; SpeedConfig.warp), what the warp rates by
+        fps = ctx.latent.frames.fps
+        self.net_walked = WalkedSpeed(B, max(1, round(self.speed.warp_window * fps)))
+        self.rate = np.ones(B)  # each character's warp rate at the last step (1: not warped)
+        # how far each character's state moved over the last quarter second, against how far the
+        # training trials' does: a frozen one is not warped (its glide would be played at the
+        # commanded speed)
+        span = max(1, round(SPAN * fps))
+        self.span = LatentSpan(self.controller.x.double().cpu().numpy(), span)
+        self._span_data = span_moved(ctx.latent.X, ctx.latent.frames.bounds, span)
         self.heading_cfg = HeadingConfig() if heading is None else heading
         self._yaw = (float(stats.mean[YAW_RATE]), float(stats.std[YAW_RATE]))
         self.heading = np.zeros(B) if headings is None else np.asarray(headings, dtype=np.float64).copy()
@@ -137,6 +150,7 @@ class Driver:
         if default == "hold":
             for b in range(B):
                 self.command(b, None)
+        self.net_walked.observe(self._forward_speed(self.controller.pose))
         self._observe(self.controller.pose, first=True)
 
     @property
@@ -168,7 +182,8 @@ class Driver:
             setattr(out, name, getattr(self, name)[idx].copy())
         where = {int(b): i for i, b in enumerate(idx)}
         out._points = {where[b]: pk for b, pk in self._points.items() if b in where}
-        out.walked = self.walked.take(idx)
+        out.walked, out.net_walked = self.walked.take(idx), self.net_walked.take(idx)
+        out.rate, out.span = self.rate[idx].copy(), self.span.take(idx)
         out._governor = None if self._governor is None else self._governor.take(idx)
         return out
 
@@ -193,6 +208,9 @@ class Driver:
             setattr(self, name, np.concatenate([getattr(self, name), getattr(other, name)]))
         self._points.update({B + b: pk for b, pk in other._points.items()})
         self.walked.extend(other.walked)
+        self.net_walked.extend(other.net_walked)
+        self.rate = np.concatenate([self.rate, other.rate])
+        self.span.extend(other.span)
 
     def walked_speed(self) -> Array:
         """Each character's forward speed over the trailing window (m/s, SpeedConfig.window)."""
@@ -342,7 +360,8 @@ class Driver:
         target: ControlContext | None = None
         mask: torch.Tensor | None = None
         pull: tuple[torch.Tensor, torch.Tensor] | None = None
-        self.blend_speed[np.setdiff1d(np.arange(B), on_speed)] = np.nan
+        others = np.setdiff1d(np.arange(B), on_speed)
+        self.blend_speed[others], self.rate[others] = np.nan, 1.0
         track = np.full(B, -1, dtype=np.int64)
         standing: list[int] = []  # stopped characters that stand (their stop trial has ended)
         for b in on_track:
@@ -362,17 +381,22 @@ class Driver:
             for b in on_point:
                 pk = self._point_context(b)
                 states[b], projected[b] = pk.states, pk.projected
-            speed_pull = bool(on_speed) and max(self.speed.pull, self.speed.top_pull) > 0
+            speed_pull = bool(on_speed) and max(self.speed.pull, self.speed.top_pull, self.speed.warp) > 0
             track_pull = bool(on_track) and self.track_gain > 0
             turn_pull = bool(on_turn) and max(self.heading_cfg.pull, self.heading_cfg.veer_pull) > 0
             gains = np.zeros(B)
             goals = torch.zeros_like(x) if speed_pull or track_pull or turn_pull else x
             if on_speed:
                 c = np.asarray(on_speed, dtype=np.int64)
-                sc, next_states, speed_gains = self._speed_states(x, c)
+                sc, next_states, speed_gains, rate = self._speed_states(x, c)
                 states[c], projected[c] = sc.states, sc.projected
                 if speed_pull:
                     gains[c], goals[c] = speed_gains, next_states
+                    # the warp: x_t + rate (x_pred - x_t) is the pull to x_t by 1 - rate
+                    warped = c[rate != 1.0]
+                    ct = torch.as_tensor(warped, device=ctx.device)
+                    gains[warped], goals[ct] = 1.0 - rate[rate != 1.0], x[ct].to(goals)
+                self.rate[c] = rate
             target = ControlContext(states, projected)
             if track_pull:
                 gains[on_track] = self.track_gain
@@ -400,8 +424,13 @@ class Driver:
                 on[on_track + on_point + on_speed + on_turn] = True
                 mask = torch.as_tensor(on, device=ctx.device)
         frame = self.controller.step(target, mask, pull)
+        if self.speed.warp > 0:
+            self.span.observe(frame.latent.double().cpu().numpy())
         if standing:
             frame = self._stand(frame, standing)
+        self.net_walked.observe(self._forward_speed(frame.pose))
+        if (self.rate != 1.0).any():
+            frame = self._warp_root(frame)
         self._observe(frame.pose)
         self._since += 1
         self._track_before = track
@@ -418,6 +447,23 @@ class Driver:
         pose[at, cols] = self._root_motion[rows].to(pose)
         return Frame(frame.latent, pose)
 
+    def _warp_root(self, frame: Frame) -> Frame:
+        """A warped character covers ``rate`` frames of its gait in one: its root moves (and
+        turns) ``rate`` times what the pose at its new state decodes to (standardized columns:
+        y r + (mean / std) (r - 1))."""
+        stats = self.ctx.latent.frames.stats
+        cols = list(ROOT_MOTION)
+        pose = frame.pose.clone()
+        r = torch.as_tensor(self.rate, dtype=pose.dtype, device=pose.device)[:, None]
+        shift = torch.as_tensor(stats.mean[cols] / stats.std[cols], dtype=pose.dtype, device=pose.device)
+        pose[:, cols] = pose[:, cols] * r + shift * (r - 1.0)
+        return Frame(frame.latent, pose)
+
+    def _forward_speed(self, pose: torch.Tensor) -> Array:
+        """(B,) the decoded forward root velocity of a frame's poses (m/s)."""
+        mean, std = self._forward
+        return pose[:, FORWARD].double().cpu().numpy() * std + mean
+
     def _track_of(self, b: int) -> int:
         cmd = self.commands[b]
         assert isinstance(cmd, TrackCommand)
@@ -426,11 +472,9 @@ class Driver:
     def _observe(self, pose: torch.Tensor, first: bool = False) -> None:
         """The walked speed, heading and yaw rate after a frame (``first``: the start frame, whose
         yaw rate decoding does not integrate)."""
-        scalars = pose[:, [FORWARD, YAW_RATE]].double().cpu().numpy()
-        mean, std = self._forward
-        self.walked.observe(scalars[:, 0] * std + mean)
+        self.walked.observe(self._forward_speed(pose))
         mean, std = self._yaw
-        yaw = scalars[:, 1] * std + mean
+        yaw = pose[:, YAW_RATE].double().cpu().numpy() * std + mean
         fps = self.ctx.latent.frames.fps
         if first:
             self.yaw_rate = yaw.copy()
@@ -537,15 +581,20 @@ class Driver:
 
     def _speed_states(
         self, x: torch.Tensor, chars: NDArray[np.int64]
-    ) -> tuple[ControlContext, torch.Tensor, NDArray[np.float64]]:
+    ) -> tuple[ControlContext, torch.Tensor, NDArray[np.float64], NDArray[np.float64]]:
         """Control states of speed-commanded characters (the blend of the bracketing trials'
-        windows), the blend of the windows' next rows (what SpeedConfig.pull pulls to) and the
-        gain of that pull (SpeedConfig.pull, or top_pull's where larger)."""
+        windows), the blend of the windows' next rows (what SpeedConfig.pull pulls to), the
+        gain of that pull (SpeedConfig.pull, or top_pull's where larger) and the warp rate (1
+        where there is a pull)."""
         ctx = self.ctx
         command = np.asarray([self.commanded_speed(int(b)) for b in chars], dtype=np.float64)
-        walked = self.walked.mean()[chars]
-        blend = self.governor.blend_speed(chars, command, walked)
+        # under a warp the governor and the rate go by the speed in the network's own time
+        walked = (self.net_walked if self.speed.warp > 0 else self.walked).mean()[chars]
+        # the warp plays a walking character's gait (not a frozen one's glide), and not under a pull
+        warping = (self.span.moved()[chars] >= FROZEN * self._span_data) & (self.speed.pull == 0)
+        blend = self.governor.blend_speed(chars, command, walked, warping)
         gains = np.maximum(self.speed.pull, self.governor.top_pull(blend, command, walked))
+        rate = np.where(warping & (gains == 0), self.governor.rate(command, walked), 1.0)
         self.blend_speed[chars] = blend
         slow, fast, w = ctx.speeds.bracket(blend)
         xc = x[torch.as_tensor(chars, device=ctx.device)]
@@ -573,7 +622,7 @@ class Driver:
             else:
                 projected = self.controller.project(states)
             goal = torch.lerp(nxt[0], nxt[1], weight[:, :, 0])
-        return ControlContext(states, projected), goal, gains
+        return ControlContext(states, projected), goal, gains, rate
 
     def _track_rows(
         self, x: torch.Tensor, chars: Sequence[int], track: NDArray[np.int64]

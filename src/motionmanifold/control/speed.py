@@ -11,6 +11,22 @@ root velocity averaged over the trailing ``window`` seconds (about a stride, whi
 within-stride oscillation). The governor moves the speed at which the blend is evaluated until
 the walked speed meets the command; it is clamped to the trials' range (to a margin beyond it with
 ``extrapolate``), so it cannot wind up past what the tracks can give.
+
+What the governor drives is not a continuum. Held at a fixed blend (``feedback=False``), the
+network settles onto one of a few gaits, each near a trial's, and a small change of the blend
+jumps it from one to the next: on subject 07's tracking model, blends 0.01 m/s apart walk at
+1.11 and 1.35 m/s, and the walked speed is not even monotone in the blend
+(``benchmarks/bench_speed.py RUN --map`` measures the map). An integral controller
+on such a staircase settles only where a step happens to meet the command; elsewhere it swings
+between the two gaits around it (about +-0.15 m/s with a 2-s period). ``warp`` adds what the
+staircase lacks, a continuous fine control, by time-warping the latent path: each new state
+moves ``rate`` times DYN's step from the last one (x_t + rate (x_pred - x_t), along the gait
+cycle, a first-order warp), and the root moves ``rate`` times the decoded root motion, so the
+character walks its gait ``rate`` times faster or slower, stride kept and cadence scaled. The
+rate is the command over the speed walked in the network's own time (the unwarped decoded root
+velocity over the window), clamped to 1 +- ``warp``; the governor then integrates only the part
+of that speed's error beyond half the warp's reach, so once a gait is within it the blend stops
+moving and the gait is kept, instead of being swapped for its neighbour and back.
 """
 
 from __future__ import annotations
@@ -19,6 +35,7 @@ import copy
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,6 +67,13 @@ class SpeedConfig:
     # the shortfall (full from 10% of the command). Subject 16's 4 m/s runs otherwise settle near
     # 3.2 m/s; benchmarks/bench_turning.py
     top_pull: float = 0.0
+    # time warp (see the module): the most a speed-commanded character's gait is played faster or
+    # slower than DYN steps it (0.15: 0.85-1.15 times); 0 is off. Characters under a pull do not
+    # warp. benchmarks/bench_speed.py --warp and bench_turning.py --warp measure it
+    warp: float = 0.15
+    # seconds of unwarped forward velocity the warp's rate goes by: about a step, shorter than
+    # ``window`` (a stride) so that the rate lags a changing gait less
+    warp_window: float = 0.5
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.gain) and self.gain >= 0):
@@ -62,6 +86,10 @@ class SpeedConfig:
             raise MotionManifoldError(f"speed pull must be in [0, 1], got {self.pull}")
         if not 0.0 <= self.top_pull <= 1.0:
             raise MotionManifoldError(f"speed top pull must be in [0, 1], got {self.top_pull}")
+        if not (math.isfinite(self.warp_window) and self.warp_window > 0):
+            raise MotionManifoldError(f"speed warp window must be > 0 s, got {self.warp_window}")
+        if not (math.isfinite(self.warp) and 0.0 <= self.warp < 0.5):
+            raise MotionManifoldError(f"speed warp (--warp) must be in [0, 0.5), got {self.warp}")
         if self.align not in ("nearest", "phase"):
             raise MotionManifoldError(f"speed alignment must be nearest or phase, got {self.align!r}")
         if not (math.isfinite(self.margin) and self.margin >= 0):
@@ -212,6 +240,52 @@ class WalkedSpeed:
         self._count = np.concatenate([self._count, other._count])
 
 
+class LatentSpan:
+    """Each character's latent states of the last ``length`` frames: how far it moved over them
+    tells a gait (which covers a good part of its cycle in a quarter second) from a frozen pose
+    (which stays, or jitters on the spot: its frame-to-frame steps need not be small)."""
+
+    def __init__(self, x: Array, length: int) -> None:
+        """``x`` (B, d): the states now, as if held for ``length`` frames."""
+        if length < 1:
+            raise MotionManifoldError(f"a latent span needs >= 1 frame, got {length}")
+        self._trail = np.repeat(np.asarray(x, dtype=np.float64)[None], length + 1, axis=0)
+        self._slot = 0  # where the oldest state is
+
+    def observe(self, x: Array) -> None:
+        """One frame's states (B, d)."""
+        self._trail[self._slot] = x
+        self._slot = (self._slot + 1) % len(self._trail)
+
+    def moved(self) -> Array:
+        """(B,) the distance from each state ``length`` frames ago to the latest."""
+        latest = self._trail[self._slot - 1]
+        return np.asarray(np.linalg.norm(latest - self._trail[self._slot], axis=1), dtype=np.float64)
+
+    def take(self, index: NDArray[np.int64]) -> LatentSpan:
+        out = copy.copy(self)
+        out._trail = self._trail[:, index].copy()
+        return out
+
+    def extend(self, other: LatentSpan) -> None:
+        if len(other._trail) != len(self._trail):
+            raise MotionManifoldError("extend: latent spans of different lengths")
+        theirs = np.roll(other._trail, self._slot - other._slot, axis=0)
+        self._trail = np.concatenate([self._trail, theirs], axis=1)
+
+
+def span_moved(X: Array, bounds: Sequence[int], length: int) -> float:
+    """The median distance the training trials' latent path covers in ``length`` frames."""
+    moved = [
+        np.linalg.norm(X[lo + length : hi] - X[lo : hi - length], axis=1)
+        for lo, hi in pairwise(bounds)
+        if hi - lo > length
+    ]
+    if not moved:
+        raise MotionManifoldError(f"no training trial is longer than {length} frames")
+    return float(np.median(np.concatenate(moved)))
+
+
 class SpeedGovernor:
     """Per character, the integral state of the blend speed (see the module)."""
 
@@ -236,17 +310,39 @@ class SpeedGovernor:
         """A new speed command after another kind of control: the integral starts from 0."""
         self.offset[chars] = 0.0
 
-    def blend_speed(self, chars: NDArray[np.int64], command: Array, walked: Array) -> Array:
+    def blend_speed(
+        self,
+        chars: NDArray[np.int64],
+        command: Array,
+        walked: Array,
+        warping: NDArray[np.bool_] | None = None,
+    ) -> Array:
         """The speed (len(chars),) at which to blend the tracks for these characters this frame,
         after moving each one's integral by the error between its command and walked speed
-        (both (len(chars),))."""
+        (both (len(chars),)). ``warping``: which of them the warp plays (None: all, if on)."""
         if self.cfg.feedback and self.cfg.gain > 0:
             error = np.where(np.isfinite(walked), command - walked, 0.0)
+            # what the warp takes up (its rate within half its reach) is left to it
+            band = 0.5 * self.cfg.warp * command
+            if warping is not None:
+                band = np.where(warping, band, 0.0)
+            error = np.sign(error) * np.maximum(np.abs(error) - band, 0.0)
             self.offset[chars] += self.cfg.gain * error / self.fps
         lo, hi = self.bounds
         blend = np.clip(command + self.offset[chars], lo, hi)
         self.offset[chars] = blend - command  # anti-windup: the integral stops at the bounds
         return np.asarray(blend, dtype=np.float64)
+
+    def rate(self, command: Array, walked: Array) -> Array:
+        """SpeedConfig.warp's rate for characters commanded ``command`` and walking ``walked`` in
+        the network's own time (both (len(chars),)): command / walked within 1 +- warp; 1 where
+        the walked speed is not known yet or warp is off."""
+        w = self.cfg.warp
+        if w == 0:
+            return np.ones_like(command)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            r = np.where(np.isfinite(walked) & (walked > 0), command / walked, 1.0)
+        return np.asarray(np.clip(np.nan_to_num(r, nan=1.0), 1.0 - w, 1.0 + w), dtype=np.float64)
 
     def top_pull(self, blend: Array, command: Array, walked: Array) -> Array:
         """SpeedConfig.top_pull's gain for characters blended at ``blend`` (from blend_speed),

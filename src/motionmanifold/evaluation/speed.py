@@ -82,6 +82,9 @@ class Ramp:
     rms: float  # m/s, centred 1-s speed against the lagged command
     command: Array  # (T,) the commanded speed per frame (NaN before the switch)
     achieved: Array  # (T,) centred 1-s speed per frame
+    # the same against the command itself (no lag): a controller that follows a ramp without lag
+    # scores 0 here and the ramp's slope x the lag on ``rms`` (0.1 m/s for 0.8 m/s over 4 s, 0.5 s)
+    rms_no_lag: float = float("nan")
 
 
 @dataclass(frozen=True, eq=False)
@@ -203,7 +206,9 @@ def ramps(
         command[ramp_at:] = a + (b - a) * np.minimum((k - ramp_at) / ramp_len, 1.0)
         span = np.arange(ramp_at + delay, ramp_at + ramp_len + round(fps))
         err = achieved[span] - command[span - delay]
-        out.append(Ramp(label(s), a, b, float(np.sqrt(np.nanmean(err**2))), command, achieved))
+        now = achieved[span] - command[span]
+        rms, rms_now = (float(np.sqrt(np.nanmean(e**2))) for e in (err, now))
+        out.append(Ramp(label(s), a, b, rms, command, achieved, rms_now))
     return out
 
 

@@ -18,6 +18,10 @@ per recipe and variant:
 - the stabilization diagonal mass (Fig. 4) beside the real trials' reference.
 ``--track-gain G`` synthesizes with SynthesisConfig.track_gain = G (beyond the paper: every state
 under a trial's control pulled G of the way to that trial's next row).
+``--track-warp W`` synthesizes with SpeedConfig.track_warp = W (beyond the paper: the gait of a
+character following a trial time-warped by up to 1 +- W towards the trial's speed; the own-gait
+rows' ``--default hold``, the held and the released rows and the transitions; the stabilization
+rows are of default control and have no track to follow).
 ``--quick`` shortens everything (a smoke run: 1,200 frames, a subset of pairs, fewer samples).
 ``--unseen FILE`` (with RUN fitted with ``fit --exclude`` that trial): control by the file, held
 from frame 300 for --hold frames from every trial: its speed against the file's, and the MMD
@@ -34,6 +38,7 @@ import numpy as np
 
 from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.schedule import ControlSegment, Start
+from motionmanifold.control.speed import SpeedConfig
 from motionmanifold.control.synthesis import SynthesisConfig, synthesize
 from motionmanifold.control.targets import load_file_target
 from motionmanifold.dynamics.run import load_trained
@@ -152,7 +157,14 @@ def main() -> None:
         default=0.0,
         help="beyond the paper: pull each state this fraction of the way to the followed track's next row",
     )
+    ap.add_argument(
+        "--track-warp",
+        type=float,
+        default=SpeedConfig.track_warp,
+        help="beyond the paper: SpeedConfig.track_warp (a followed trial's speed kept by warping the gait)",
+    )
     args = ap.parse_args()
+    speed = SpeedConfig(track_warp=args.track_warp)
     frames = 1200 if args.quick else args.frames
     first = load_trained(args.run, args.variants[0], recipe=args.recipes[0])
     ctx0 = SynthesisContext.for_trained(first)
@@ -191,6 +203,7 @@ def main() -> None:
         trained = load_trained(args.run, variant, recipe=recipe)
         ctx = SynthesisContext(trained.model, trained.latent, recipe=rule)
         gain = f", track gain {args.track_gain:g}" if args.track_gain else ""
+        gain += f", track warp {args.track_warp:g}" if args.track_warp else ""
         print(f"\n== {variant}, recipe {recipe}, track rule {rule}{gain} ({len(trained.log)} epochs)")
         if "own" not in args.skip:
             for default in ("own", "hold"):
@@ -202,15 +215,25 @@ def main() -> None:
                     default=default,
                     tail=min(600, frames // 2),
                     track_gain=args.track_gain,
+                    speed=speed,
                 )
                 print(own_row(f"own gait, default {default}", g, real), flush=True)
         if "held" not in args.skip:
-            h = held_control(ctx, real, switch=300, hold=args.hold, pairs=pairs, track_gain=args.track_gain)
+            h = held_control(
+                ctx, real, switch=300, hold=args.hold, pairs=pairs, track_gain=args.track_gain, speed=speed
+            )
             for row in held_rows("held target control", h, real, labeller):
                 print(row, flush=True)
         if "released" not in args.skip:
             h = held_control(
-                ctx, real, switch=300, hold=300, release=600, pairs=pairs, track_gain=args.track_gain
+                ctx,
+                real,
+                switch=300,
+                hold=300,
+                release=600,
+                pairs=pairs,
+                track_gain=args.track_gain,
+                speed=speed,
             )
             for row in held_rows("held 300, then released", h, real, labeller):
                 print(row, flush=True)
@@ -218,7 +241,11 @@ def main() -> None:
             samples = 100 if args.quick else 400
             for c in (20, 120):
                 tr = transition(
-                    ctx, labeller, TransitionConfig(samples=samples, control=c, track_gain=args.track_gain)
+                    ctx,
+                    labeller,
+                    TransitionConfig(
+                        samples=samples, control=c, track_gain=args.track_gain, track_warp=args.track_warp
+                    ),
                 )
                 within = tr.r_q[tr.switch : tr.switch + 60]
                 kept = f"kept {tr.kept}/{samples} (ceiling share {ceiling10 * samples:.0f}, 80%: "

@@ -72,6 +72,7 @@ def main() -> None:
     ap.add_argument("--band", type=float, default=HeadingConfig.band)
     ap.add_argument("--top-pull", type=float, default=SpeedConfig.top_pull)
     ap.add_argument("--warp", type=float, default=SpeedConfig.warp, help="SpeedConfig.warp")
+    ap.add_argument("--track-warp", type=float, default=SpeedConfig.track_warp, help="SpeedConfig.track_warp")
     args = ap.parse_args()
     torch.set_num_threads(1)
     ctx = SynthesisContext.for_trained(load_trained(args.run, args.variant, recipe=args.recipe))
@@ -85,7 +86,9 @@ def main() -> None:
         choose=args.choose,
         band=args.band,
     )
-    config = SynthesisConfig(heading=heading, speed=SpeedConfig(top_pull=args.top_pull, warp=args.warp))
+    config = SynthesisConfig(
+        heading=heading, speed=SpeedConfig(top_pull=args.top_pull, warp=args.warp, track_warp=args.track_warp)
+    )
     print(f"run {args.run} ({args.variant}, {args.recipe}); {heading}; {config.speed}")
 
     real = real_turns(ctx)

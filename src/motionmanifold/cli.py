@@ -418,6 +418,13 @@ def synthesize(
             "faster or slower than DYN steps it, to meet speeds between the trained gaits (0: off).",
         ),
     ] = SpeedConfig.warp,
+    track_warp: Annotated[
+        float,
+        typer.Option(
+            help="Beyond the paper: while following a trial, play the gait up to 1 +- TRACK_WARP times "
+            "faster or slower to keep the trial's speed (0: off).",
+        ),
+    ] = SpeedConfig.track_warp,
     foot_lock: Annotated[
         bool,
         typer.Option(
@@ -439,7 +446,7 @@ def synthesize(
         frames=frames,
         default=default,
         track_gain=track_gain,
-        speed=SpeedConfig(extrapolate=extrapolate, warp=warp),
+        speed=SpeedConfig(extrapolate=extrapolate, warp=warp, track_warp=track_warp),
     )
     if reset_every is not None:
         synthesis = dataclasses.replace(synthesis, reset_every=reset_every)

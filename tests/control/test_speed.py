@@ -345,3 +345,39 @@ def test_a_frozen_character_is_not_warped_and_the_governor_takes_all_of_its_erro
         # the whole error, no band left to a warp (within the range's clamp)
         expect = min(before + 0.8 * (command - walked) / 60.0, ctx.speeds.high - command)
         assert float(driver.governor.offset[0]) == pytest.approx(expect, abs=1e-9)
+
+
+def test_a_character_following_a_trial_is_warped_towards_the_trials_speed(
+    trained: TrainedDynamics, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """SpeedConfig.track_warp: character 0 follows 07_12 (rate: 07_12's speed over the unwarped
+    speed walked, within its reach), 1 stays under default control (not warped); with a track
+    gain the pull is the track's and there is no warp."""
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    assert ctx.track_speeds == pytest.approx(list(ctx.latent.frames.speeds))
+    hist = torch.cat([ctx.history(Start("07_04", 0.3))[None]] * 2)
+    driver = Driver(ctx, hist, speed=SpeedConfig(track_warp=0.1))
+    monkeypatch.setattr(driver.span, "moved", lambda: np.full(2, 1e3))
+    seen = _warp_spy(driver, monkeypatch)
+    k = ctx.track_names.index("07_12")
+    driver.command(0, TrackCommand(k, "07_12"))
+    for _ in range(10):
+        walked = driver.net_walked.mean().copy()
+        driver.step()
+        x, pull, _ = seen[-1]
+        expect = np.clip(ctx.track_speeds[k] / walked[0], 0.9, 1.1)
+        assert driver.rate[0] == pytest.approx(expect) and driver.rate[1] == 1.0
+        assert pull is not None and torch.equal(pull[0][0], x[0])
+        assert float(pull[1][0]) == pytest.approx(1.0 - expect, abs=1e-6) and float(pull[1][1]) == 0.0
+    pulled = Driver(ctx, hist, track_gain=0.5, speed=SpeedConfig(track_warp=0.1))
+    pulled.command(0, TrackCommand(k, "07_12"))
+    pulled.step()
+    assert (pulled.rate == 1.0).all()
+    paper = SynthesisContext(trained.model, trained.latent, recipe="paper")  # follows as the paper does
+    as_paper = Driver(paper, hist, speed=SpeedConfig(track_warp=0.1))
+    monkeypatch.setattr(as_paper.span, "moved", lambda: np.full(2, 1e3))
+    as_paper.command(0, TrackCommand(k, "07_12"))
+    as_paper.step()
+    assert (as_paper.rate == 1.0).all()
+    with pytest.raises(MotionManifoldError, match="track warp"):
+        SpeedConfig(track_warp=0.7)

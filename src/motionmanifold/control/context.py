@@ -51,6 +51,7 @@ class SynthesisContext:
             self.prior_variance = float(latent.decoder.decode_variance(far)[0])
         self.data_step = median_step(latent)
         self.track_names: list[str] = list(latent.frames.names)
+        self.track_speeds: list[float] = [float(v) for v in latent.frames.speeds]  # m/s, as track_names
         self.track_X = self.X
         self.tracks = TrackTable.build(latent.frames.bounds, self.n, self.device)
 
@@ -107,6 +108,7 @@ class SynthesisContext:
         )
         self.tracks = TrackTable.build(bounds, self.n, self.device)
         self.track_names.append(target.name)
+        self.track_speeds.append(float(target.speed))
 
     @classmethod
     def for_trained(cls, trained: TrainedDynamics, phases: GaitPhases | None = None) -> SynthesisContext:

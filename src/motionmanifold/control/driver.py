@@ -35,7 +35,15 @@ from ..features.pose import FORWARD, LATERAL, YAW_RATE
 from .context import SynthesisContext
 from .controller import ControlContext, Controller, Frame
 from .heading import HeadingConfig, HeadingTarget, steer, wrap, wrapped_degrees
-from .speed import LatentSpan, SpeedConfig, SpeedGovernor, SpeedTarget, WalkedSpeed, span_moved
+from .speed import (
+    LatentSpan,
+    SpeedConfig,
+    SpeedGovernor,
+    SpeedTarget,
+    WalkedSpeed,
+    span_moved,
+    warp_rate,
+)
 from .styles import STOP, STRAIGHT, TURN, VEER, nearest_in_speed, of_kind
 
 Array = NDArray[np.float64]
@@ -384,8 +392,12 @@ class Driver:
             speed_pull = bool(on_speed) and max(self.speed.pull, self.speed.top_pull, self.speed.warp) > 0
             track_pull = bool(on_track) and self.track_gain > 0
             turn_pull = bool(on_turn) and max(self.heading_cfg.pull, self.heading_cfg.veer_pull) > 0
+            # the paper's recipe follows a track as the paper does (its reproduction stays the paper's)
+            track_warp = bool(on_track) and self.speed.track_warp > 0 and not track_pull
+            track_warp &= ctx.recipe == "tracking"
             gains = np.zeros(B)
-            goals = torch.zeros_like(x) if speed_pull or track_pull or turn_pull else x
+            pulled = speed_pull or track_pull or turn_pull or track_warp
+            goals = torch.zeros_like(x) if pulled else x
             if on_speed:
                 c = np.asarray(on_speed, dtype=np.int64)
                 sc, next_states, speed_gains, rate = self._speed_states(x, c)
@@ -401,6 +413,8 @@ class Driver:
             if track_pull:
                 gains[on_track] = self.track_gain
                 goals[on_track] = self._track_goals(track)[on_track]
+            if track_warp:
+                self._warp_tracks(x, np.asarray(on_track, dtype=np.int64), track, gains, goals)
             if turn_pull:
                 # the successor of each turn window's last row (it has one: see _turn_rows)
                 nxt = torch.as_tensor(self._rows[on_turn] + 1, device=ctx.device)
@@ -417,14 +431,14 @@ class Driver:
                     and self._rows[b] >= self._window_end(int(self.turning[b]))
                 ]
                 gains[standing] = 1.0
-            if speed_pull or track_pull or turn_pull:
+            if pulled:
                 pull = (goals, torch.as_tensor(gains, device=ctx.device))
             if len(on_track) + len(on_point) + len(on_speed) + len(on_turn) < B:
                 on = np.zeros(B, dtype=bool)
                 on[on_track + on_point + on_speed + on_turn] = True
                 mask = torch.as_tensor(on, device=ctx.device)
         frame = self.controller.step(target, mask, pull)
-        if self.speed.warp > 0:
+        if max(self.speed.warp, self.speed.track_warp) > 0:
             self.span.observe(frame.latent.double().cpu().numpy())
         if standing:
             frame = self._stand(frame, standing)
@@ -446,6 +460,29 @@ class Driver:
         cols = torch.as_tensor(ROOT_MOTION, device=pose.device)
         pose[at, cols] = self._root_motion[rows].to(pose)
         return Frame(frame.latent, pose)
+
+    def _warp_tracks(
+        self,
+        x: torch.Tensor,
+        chars: NDArray[np.int64],
+        track: NDArray[np.int64],
+        gains: Array,
+        goals: torch.Tensor,
+    ) -> None:
+        """SpeedConfig.track_warp: a character following a trial's track (not a stop's), walking a
+        gait, is warped towards the trial's speed (its pull to x_t by 1 - rate, into ``gains`` and
+        ``goals``)."""
+        ctx = self.ctx
+        speeds = np.asarray(ctx.track_speeds)[track[chars]]
+        styles = ctx.styles
+        stops = np.asarray([t < len(styles) and styles[t].kind == STOP for t in track[chars]], dtype=bool)
+        walking = self.span.moved()[chars] >= FROZEN * self._span_data
+        rate = np.where(
+            walking & ~stops, warp_rate(speeds, self.net_walked.mean()[chars], self.speed.track_warp), 1.0
+        )
+        ct = torch.as_tensor(chars, device=ctx.device)
+        gains[chars], goals[ct] = 1.0 - rate, x[ct].to(goals)
+        self.rate[chars] = rate
 
     def _warp_root(self, frame: Frame) -> Frame:
         """A warped character covers ``rate`` frames of its gait in one: its root moves (and

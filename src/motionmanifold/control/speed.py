@@ -74,6 +74,12 @@ class SpeedConfig:
     # seconds of unwarped forward velocity the warp's rate goes by: about a step, shorter than
     # ``window`` (a stride) so that the rate lags a changing gait less
     warp_window: float = 0.5
+    # the same warp for a character that follows a trial's track (not a stop) under the tracking
+    # recipe (the paper's follows tracks as the paper does): the rate is the trial's speed over the
+    # speed walked in the network's own time, within 1 +- track_warp, so that "walk like 07_12"
+    # keeps 07_12's speed; 0 is off (beyond the paper; bench_steering.py --track-warp,
+    # bench_turning.py --track-warp)
+    track_warp: float = 0.15
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.gain) and self.gain >= 0):
@@ -88,6 +94,8 @@ class SpeedConfig:
             raise MotionManifoldError(f"speed top pull must be in [0, 1], got {self.top_pull}")
         if not (math.isfinite(self.warp_window) and self.warp_window > 0):
             raise MotionManifoldError(f"speed warp window must be > 0 s, got {self.warp_window}")
+        if not (math.isfinite(self.track_warp) and 0.0 <= self.track_warp < 0.5):
+            raise MotionManifoldError(f"track warp (--track-warp) must be in [0, 0.5), got {self.track_warp}")
         if not (math.isfinite(self.warp) and 0.0 <= self.warp < 0.5):
             raise MotionManifoldError(f"speed warp (--warp) must be in [0, 0.5), got {self.warp}")
         if self.align not in ("nearest", "phase"):
@@ -240,6 +248,18 @@ class WalkedSpeed:
         self._count = np.concatenate([self._count, other._count])
 
 
+def warp_rate(command: Array, walked: Array, reach: float) -> Array:
+    """The time warp's rate: ``command`` / ``walked`` (m/s, both (B,)) within 1 +- ``reach``; 1
+    where the walked speed is not known or not positive, or ``reach`` is 0."""
+    command = np.asarray(command, dtype=np.float64)
+    if reach == 0:
+        return np.ones_like(command)
+    walked = np.asarray(walked, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = np.where(np.isfinite(walked) & (walked > 0), command / walked, 1.0)
+    return np.asarray(np.clip(np.nan_to_num(r, nan=1.0), 1.0 - reach, 1.0 + reach), dtype=np.float64)
+
+
 class LatentSpan:
     """Each character's latent states of the last ``length`` frames: how far it moved over them
     tells a gait (which covers a good part of its cycle in a quarter second) from a frozen pose
@@ -337,12 +357,7 @@ class SpeedGovernor:
         """SpeedConfig.warp's rate for characters commanded ``command`` and walking ``walked`` in
         the network's own time (both (len(chars),)): command / walked within 1 +- warp; 1 where
         the walked speed is not known yet or warp is off."""
-        w = self.cfg.warp
-        if w == 0:
-            return np.ones_like(command)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            r = np.where(np.isfinite(walked) & (walked > 0), command / walked, 1.0)
-        return np.asarray(np.clip(np.nan_to_num(r, nan=1.0), 1.0 - w, 1.0 + w), dtype=np.float64)
+        return warp_rate(command, walked, self.cfg.warp)
 
     def top_pull(self, blend: Array, command: Array, walked: Array) -> Array:
         """SpeedConfig.top_pull's gain for characters blended at ``blend`` (from blend_speed),

@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from ..control.context import SynthesisContext
 from ..control.schedule import ControlSegment, Start
+from ..control.speed import SpeedConfig
 from ..control.synthesis import SynthesisConfig, synthesize
 from ..errors import MotionManifoldError
 from .mmd import label_windows, median_bandwidth, sliding_windows
@@ -50,6 +51,8 @@ class TransitionConfig:
     seed: int = 0
     reset_every: int = SynthesisConfig.reset_every
     track_gain: float = SynthesisConfig.track_gain
+    # beyond the paper, under the tracking recipe: the followed trial's speed kept by the time warp
+    track_warp: float = SpeedConfig.track_warp
 
     @property
     def frames(self) -> int:
@@ -185,7 +188,12 @@ def transition(
         ]
         for a, b in zip(p, q, strict=True)
     ]
-    synthesis = SynthesisConfig(frames=cfg.frames, reset_every=cfg.reset_every, track_gain=cfg.track_gain)
+    synthesis = SynthesisConfig(
+        frames=cfg.frames,
+        reset_every=cfg.reset_every,
+        track_gain=cfg.track_gain,
+        speed=SpeedConfig(track_warp=cfg.track_warp),
+    )
     s = synthesize(ctx, starts, plans, synthesis)
     L = cfg.label_window
     T = cfg.frames

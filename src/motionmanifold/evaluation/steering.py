@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from ..control.context import SynthesisContext
 from ..control.schedule import ControlSegment, Start
+from ..control.speed import SpeedConfig
 from ..control.synthesis import SynthesisConfig, synthesize
 from ..features.frames import PoseFrames
 from ..mocap.kinematics import windowed_speed
@@ -201,13 +202,14 @@ def own_gait(
     seed: int = 0,
     batch: int = 36,
     track_gain: float = 0.0,
+    speed: SpeedConfig | None = None,
 ) -> OwnGait:
     """Every trial x ``phases`` random phases, ``frames`` frames under default control."""
     rng = np.random.default_rng(seed)
     names = ctx.latent.frames.names
     starts = [Start(trial=n, phase=float(rng.uniform(0, 0.9))) for n in names for _ in range(phases)]
     initial = np.repeat(np.arange(len(names)), phases)
-    cfg = SynthesisConfig(frames=frames, default=default, track_gain=track_gain)
+    cfg = SynthesisConfig(frames=frames, default=default, track_gain=track_gain, speed=speed or SpeedConfig())
     tails: list[GaitSample] = []
     off: list[int] = []
     finite = True
@@ -261,6 +263,7 @@ def held_control(
     batch: int = 44,
     pairs: Sequence[tuple[int, int]] | None = None,
     track_gain: float = 0.0,
+    speed: SpeedConfig | None = None,
 ) -> HeldControl:
     """Every ordered pair (p, q), p != q (or ``pairs``), from a random phase of p: default control
     until ``switch``, q for ``hold`` frames, then ``release`` frames of default control."""
@@ -277,7 +280,9 @@ def held_control(
         chunk = todo[lo : lo + batch]
         starts = [Start(trial=names[p], phase=float(rng.uniform(0, 0.9))) for p, _ in chunk]
         schedules = [[ControlSegment(switch, hold, trial=names[q])] for _, q in chunk]
-        cfg = SynthesisConfig(frames=frames, default=default, track_gain=track_gain)
+        cfg = SynthesisConfig(
+            frames=frames, default=default, track_gain=track_gain, speed=speed or SpeedConfig()
+        )
         s = synthesize(ctx, starts, schedules, cfg)
         for (_, q), m, o, y in zip(chunk, _motions(ctx, s.poses), s.off_manifold, s.poses, strict=True):
             v = window_speed(m, window)

@@ -125,6 +125,10 @@ class Driver:
         self._forward = (float(stats.mean[FORWARD]), float(stats.std[FORWARD]))
         # the training frames' root motion (standardized), what a standing character moves by
         self._root_motion = torch.as_tensor(ctx.latent.frames.Y[:, list(ROOT_MOTION)])
+        # what _warp_root scales the root-motion columns by, made once (it runs every step)
+        cols = list(ROOT_MOTION)
+        self._root_cols = torch.as_tensor(cols, device=ctx.device)
+        self._root_shift = torch.as_tensor(stats.mean[cols] / stats.std[cols], device=ctx.device)
         self._governor: SpeedGovernor | None = None
         self.walked = WalkedSpeed(B, max(1, round(self.speed.window * ctx.latent.frames.fps)))
         # the same in the network's own time (unwarped; SpeedConfig.warp), what the warp rates by
@@ -488,12 +492,9 @@ class Driver:
         """A warped character covers ``rate`` frames of its gait in one: its root moves (and
         turns) ``rate`` times what the pose at its new state decodes to (standardized columns:
         y r + (mean / std) (r - 1))."""
-        stats = self.ctx.latent.frames.stats
-        cols = list(ROOT_MOTION)
-        pose = frame.pose.clone()
-        r = torch.as_tensor(self.rate, dtype=pose.dtype, device=pose.device)[:, None]
-        shift = torch.as_tensor(stats.mean[cols] / stats.std[cols], dtype=pose.dtype, device=pose.device)
-        pose[:, cols] = pose[:, cols] * r + shift * (r - 1.0)
+        pose, cols = frame.pose.clone(), self._root_cols
+        r = torch.from_numpy(self.rate).to(pose)[:, None]
+        pose[:, cols] = pose[:, cols] * r + self._root_shift.to(pose) * (r - 1.0)
         return Frame(frame.latent, pose)
 
     def _forward_speed(self, pose: torch.Tensor) -> Array:

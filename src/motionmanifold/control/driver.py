@@ -402,23 +402,24 @@ class Driver:
             gains = np.zeros(B)
             pulled = speed_pull or track_pull or turn_pull or track_warp
             goals = torch.zeros_like(x) if pulled else x
+            # the warp plays a walking character's gait, not a frozen one's glide
+            walking = self.span.moved() >= FROZEN * self._span_data
             if on_speed:
                 c = np.asarray(on_speed, dtype=np.int64)
-                sc, next_states, speed_gains, rate = self._speed_states(x, c)
+                sc, next_states, speed_gains, rate = self._speed_states(x, c, walking[c])
                 states[c], projected[c] = sc.states, sc.projected
                 if speed_pull:
                     gains[c], goals[c] = speed_gains, next_states
-                    # the warp: x_t + rate (x_pred - x_t) is the pull to x_t by 1 - rate
-                    warped = c[rate != 1.0]
-                    ct = torch.as_tensor(warped, device=ctx.device)
-                    gains[warped], goals[ct] = 1.0 - rate[rate != 1.0], x[ct].to(goals)
+                    warped = rate != 1.0  # the others keep their speed pull (or none)
+                    self._warp_pull(x, c[warped], rate[warped], gains, goals)
                 self.rate[c] = rate
             target = ControlContext(states, projected)
             if track_pull:
                 gains[on_track] = self.track_gain
                 goals[on_track] = self._track_goals(track)[on_track]
             if track_warp:
-                self._warp_tracks(x, np.asarray(on_track, dtype=np.int64), track, gains, goals)
+                chars = np.asarray(on_track, dtype=np.int64)
+                self._warp_tracks(x, chars, track, walking[chars], gains, goals)
             if turn_pull:
                 # the successor of each turn window's last row (it has one: see _turn_rows)
                 nxt = torch.as_tensor(self._rows[on_turn] + 1, device=ctx.device)
@@ -470,21 +471,28 @@ class Driver:
         x: torch.Tensor,
         chars: NDArray[np.int64],
         track: NDArray[np.int64],
+        walking: NDArray[np.bool_],
         gains: Array,
         goals: torch.Tensor,
     ) -> None:
         """SpeedConfig.track_warp: a character following a trial's track (not a stop's), walking a
-        gait, is warped towards the trial's speed (its pull to x_t by 1 - rate, into ``gains`` and
+        gait (``walking``, one per char), is warped towards the trial's speed (into ``gains`` and
         ``goals``)."""
         ctx = self.ctx
         speeds = np.asarray(ctx.track_speeds)[track[chars]]
         styles = ctx.styles
         stops = np.asarray([t < len(styles) and styles[t].kind == STOP for t in track[chars]], dtype=bool)
-        walking = self.span.moved()[chars] >= FROZEN * self._span_data
         rate = np.where(
             walking & ~stops, warp_rate(speeds, self.net_walked.mean()[chars], self.speed.track_warp), 1.0
         )
-        ct = torch.as_tensor(chars, device=ctx.device)
+        self._warp_pull(x, chars, rate, gains, goals)
+
+    def _warp_pull(
+        self, x: torch.Tensor, chars: NDArray[np.int64], rate: Array, gains: Array, goals: torch.Tensor
+    ) -> None:
+        """The warp of these characters as the controller's pull: x_t + rate (x_pred - x_t) is the
+        pull to x_t by 1 - rate (into ``gains`` and ``goals``); their rates kept for _warp_root."""
+        ct = torch.as_tensor(chars, device=self.ctx.device)
         gains[chars], goals[ct] = 1.0 - rate, x[ct].to(goals)
         self.rate[chars] = rate
 
@@ -618,18 +626,17 @@ class Driver:
         return self._points[b]
 
     def _speed_states(
-        self, x: torch.Tensor, chars: NDArray[np.int64]
+        self, x: torch.Tensor, chars: NDArray[np.int64], walking: NDArray[np.bool_]
     ) -> tuple[ControlContext, torch.Tensor, NDArray[np.float64], NDArray[np.float64]]:
         """Control states of speed-commanded characters (the blend of the bracketing trials'
         windows), the blend of the windows' next rows (what SpeedConfig.pull pulls to), the
         gain of that pull (SpeedConfig.pull, or top_pull's where larger) and the warp rate (1
-        where there is a pull)."""
+        where there is a pull, or the character does not walk a gait: ``walking``, one per char)."""
         ctx = self.ctx
         command = np.asarray([self.commanded_speed(int(b)) for b in chars], dtype=np.float64)
         # under a warp the governor and the rate go by the speed in the network's own time
         walked = (self.net_walked if self.speed.warp > 0 else self.walked).mean()[chars]
-        # the warp plays a walking character's gait (not a frozen one's glide), and not under a pull
-        warping = (self.span.moved()[chars] >= FROZEN * self._span_data) & (self.speed.pull == 0)
+        warping = walking & (self.speed.pull == 0)  # a pull is not warped
         blend = self.governor.blend_speed(chars, command, walked, warping)
         gains = np.maximum(self.speed.pull, self.governor.top_pull(blend, command, walked))
         rate = np.where(warping & (gains == 0), self.governor.rate(command, walked), 1.0)

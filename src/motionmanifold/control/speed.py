@@ -94,10 +94,9 @@ class SpeedConfig:
             raise MotionManifoldError(f"speed top pull must be in [0, 1], got {self.top_pull}")
         if not (math.isfinite(self.warp_window) and self.warp_window > 0):
             raise MotionManifoldError(f"speed warp window must be > 0 s, got {self.warp_window}")
-        if not (math.isfinite(self.track_warp) and 0.0 <= self.track_warp < 0.5):
-            raise MotionManifoldError(f"track warp (--track-warp) must be in [0, 0.5), got {self.track_warp}")
-        if not (math.isfinite(self.warp) and 0.0 <= self.warp < 0.5):
-            raise MotionManifoldError(f"speed warp (--warp) must be in [0, 0.5), got {self.warp}")
+        for what, flag, reach in (("track", "track-warp", self.track_warp), ("speed", "warp", self.warp)):
+            if not (math.isfinite(reach) and 0.0 <= reach < 0.5):
+                raise MotionManifoldError(f"{what} warp (--{flag}) must be in [0, 0.5), got {reach}")
         if self.align not in ("nearest", "phase"):
             raise MotionManifoldError(f"speed alignment must be nearest or phase, got {self.align!r}")
         if not (math.isfinite(self.margin) and self.margin >= 0):

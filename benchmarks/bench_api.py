@@ -47,8 +47,11 @@ def main() -> None:
         starts = [f"{run.trials[b % len(run.trials)]}@0.3" for b in range(B)]
         for mode in ("default", "speed"):
             crowd = run.controller(starts=starts)
-            history = torch.stack([ctx.history(s) for s in (parse_start(s) for s in starts)])
-            driver = Driver(ctx, history)
+            parsed = [parse_start(s) for s in starts]
+            history = torch.stack([ctx.history(s) for s in parsed])
+            # as the API makes it: the start trials known (what the own-gait warp keeps)
+            tracks = [None if s.trial is None else ctx.track_index(s.trial) for s in parsed]
+            driver = Driver(ctx, history, start_tracks=tracks)
             if mode == "speed":
                 crowd.set_speed(speed)
                 for b in range(B):

@@ -3,6 +3,7 @@
     python benchmarks/bench_speed.py RUN [--recipe tracking] [--variant full] [--frames 1500]
         [--commands 0.95 1.0 ...] [--starts 07_04@0.3 07_12@0.3] [--gain 0.8] [--window 1] [--open-loop]
         [--align nearest|phase] [--blend states|projections] [--pull P] [--warp W] [--also-warp W ...]
+        [--warp-window S] [--stall-pull G] [--also FIELD=VALUE[,...] ...]
         [--per-command] [--extrapolate] [--no-baseline] [--map]
 
 RUN holds a fitted manifold and a trained DYN. Printed, for the governed blend (and with
@@ -12,14 +13,17 @@ RUN holds a fitted manifold and a trained DYN. Printed, for the governed blend (
   0.05 m/s for every command), the settling time to within 0.1 m/s of it (aim <= 90 frames, 1.5 s;
   trailing 1-s speed), stride and cadence against the real trials' speed-stride and speed-cadence
   lines at the command (aim within 10%), foot skating against the real trials', frames off the
-  manifold;
+  manifold, and how much the root's speed varies within a step (the 0.1-s speed's SD over its
+  mean) against the real trials' (a warp that follows the speed too closely would flatten it);
 - ramps 1.0 -> 1.8 and 1.8 -> 1.0 m/s over 4 s: RMS error of the centred 1-s speed against the
   command 0.5 s earlier, over the ramp and the second after it (aim <= 0.1 m/s);
 - the cost: seconds per synthesized frame per character of the batched synthesis;
 - the same for the motion-matching baseline (control/matching.py) unless ``--no-baseline``.
 ``--warp W``: SpeedConfig.warp (default 0.15: the gait time-warped by up to 1 +- W; 0: the
 governor alone); ``--also-warp W ...``: more rows of the governed blend with these warps, side by
-side. ``--map``: first, the map the governor drives: the speed walked (mean of the last 10 s)
+side. ``--warp-window S``, ``--stall-pull G``: SpeedConfig.warp_window and stall_pull;
+``--also warp_window=0.5,stall_pull=0 ...``: more rows, each with these SpeedConfig fields
+changed. ``--map``: first, the map the governor drives: the speed walked (mean of the last 10 s)
 under the blend alone held at 101 blend speeds across the trials' range, from the first start.
 For the held-out test, fit a run with ``fit --exclude 07_08``, train it, and pass ``--commands 1.35``.
 """
@@ -28,7 +32,7 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +53,7 @@ from motionmanifold.evaluation.speed import (
     matching_synthesizer,
     ramp_frames,
     ramps,
+    speed_modulation,
 )
 from motionmanifold.evaluation.speed import label as start_label
 from motionmanifold.evaluation.steering import RealGait
@@ -63,8 +68,28 @@ def finite_median(values: list[float]) -> float:
     return float(np.median(v)) if v.size else float("nan")
 
 
+def speed_fields(spec: str) -> dict[str, float]:
+    """``--also``'s "warp_window=0.5,stall_pull=0" -> SpeedConfig fields (numbers only)."""
+    known = {f.name for f in fields(SpeedConfig)}
+    out = {}
+    for item in spec.split(","):
+        name, _, value = item.partition("=")
+        if name.strip() not in known:
+            raise SystemExit(f"--also {spec}: SpeedConfig has no field {name.strip()!r}")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise SystemExit(f"--also {spec}: {name.strip()} needs a number, got {value!r}") from None
+    return out
+
+
 def held_summary(
-    label: str, rows: list[HeldSpeed], real: RealGait, real_jerk: list[float], seconds: float
+    label: str,
+    rows: list[HeldSpeed],
+    real: RealGait,
+    real_jerk: list[float],
+    real_modulation: list[float],
+    seconds: float,
 ) -> list[str]:
     err = np.array([r.error for r in rows])
     settle = np.array([np.inf if r.settling is None else r.settling for r in rows], dtype=np.float64)
@@ -88,6 +113,9 @@ def held_summary(
         f"(max {locked.max():.3f}); jerk {np.nanmean(jerk):.0f} m/s^3 (real "
         f"{min(real_jerk):.0f}-{max(real_jerk):.0f}); off-manifold frames "
         f"{sum(r.off_manifold for r in rows)}; all finite {all(r.finite for r in rows)}",
+        f"  within-step speed modulation (0.1-s speed SD / mean) median "
+        f"{finite_median([r.modulation for r in rows]):.3f} (real trials {min(real_modulation):.3f}-"
+        f"{max(real_modulation):.3f}; 0: a root gliding at one speed)",
         f"  cost {seconds * 1e3:.3f} ms per frame per character (batched)",
     ]
 
@@ -128,6 +156,15 @@ def main() -> None:
     p.add_argument("--blend", default=SpeedConfig().blend, choices=["states", "projections"])
     p.add_argument("--pull", type=float, default=SpeedConfig().pull)
     p.add_argument("--top-pull", type=float, default=SpeedConfig().top_pull)
+    p.add_argument("--stall-pull", type=float, default=SpeedConfig().stall_pull, help="SpeedConfig's")
+    p.add_argument("--warp-window", type=float, default=SpeedConfig().warp_window, help="(s) SpeedConfig's")
+    p.add_argument(
+        "--also",
+        nargs="*",
+        default=[],
+        metavar="FIELD=VALUE[,...]",
+        help="more rows of the governed blend, each with these SpeedConfig fields changed",
+    )
     p.add_argument("--warp", type=float, default=SpeedConfig().warp, help="SpeedConfig.warp")
     p.add_argument("--also-warp", type=float, nargs="*", default=[], help="more rows with these warps")
     p.add_argument("--map", action="store_true", help="the blend alone's walked speed per blend speed")
@@ -143,6 +180,7 @@ def main() -> None:
     frames = ctx.latent.frames
     real = RealGait.of(ctx)
     real_jerk = [mean_jerk(frames.decode_trial(n)) for n in frames.names]
+    real_modulation = [speed_modulation(frames.decode_trial(n)) for n in frames.names]
     starts = [parse_start(s) for s in args.starts]
     print(
         f"{args.run}: {args.variant}, {args.recipe} recipe; "
@@ -156,13 +194,22 @@ def main() -> None:
         pull=args.pull,
         top_pull=args.top_pull,
         warp=args.warp,
+        stall_pull=args.stall_pull,
+        warp_window=args.warp_window,
         extrapolate=args.extrapolate,
     )
     if args.map:
         blend_map(ctx, real, starts[0], args.frames, replace(base, feedback=False, warp=0.0))
     modes: list[tuple[str, Synthesizer]] = [
-        (f"governed blend (warp {base.warp:g})", dyn_synthesizer(ctx, SynthesisConfig(speed=base)))
+        (
+            f"governed blend (warp {base.warp:g}, window {base.warp_window:g} s, "
+            f"stall pull {base.stall_pull:g})",
+            dyn_synthesizer(ctx, SynthesisConfig(speed=base)),
+        )
     ]
+    for spec in args.also:
+        changed = SynthesisConfig(speed=replace(base, **speed_fields(spec)))
+        modes.append((f"governed blend ({spec})", dyn_synthesizer(ctx, changed)))
     for w in args.also_warp:
         warped = SynthesisConfig(speed=replace(base, warp=w))
         modes.append((f"governed blend (warp {w:g})", dyn_synthesizer(ctx, warped)))
@@ -177,7 +224,7 @@ def main() -> None:
         t0 = time.perf_counter()
         rows = held_speeds(frames, real, synth, starts, args.commands, args.frames)
         seconds = (time.perf_counter() - t0) / (args.frames * len(rows))
-        for line in held_summary(label, rows, real, real_jerk, seconds):
+        for line in held_summary(label, rows, real, real_jerk, real_modulation, seconds):
             print(line)
         if args.per_command:
             for r in rows:
@@ -186,6 +233,7 @@ def main() -> None:
                     f"    {r.start:<11} {r.command:4.2f} m/s -> {r.tail_speed:5.3f} ({r.error:+.3f}) "
                     f"settle {settle}  stride {r.gait.stride:4.2f} m ({r.stride_error:5.1%})  cadence "
                     f"{r.gait.cadence:5.1f}/min ({r.cadence_error:5.1%})  skating {r.gait.skating:.3f}  "
+                    f"modulation {r.modulation:.3f}  "
                     f"off {r.off_manifold}"
                 )
         for r in ramps(frames, synth, starts, [(1.0, 1.8), (1.8, 1.0)], length):

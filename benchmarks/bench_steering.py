@@ -22,6 +22,10 @@ under a trial's control pulled G of the way to that trial's next row).
 character following a trial time-warped by up to 1 +- W towards the trial's speed; the own-gait
 rows' ``--default hold``, the held and the released rows and the transitions; the stabilization
 rows are of default control and have no track to follow).
+``--own-warp W`` synthesizes with SpeedConfig.own_warp = W (beyond the paper: under default
+control, the gait time-warped by up to 1 +- W towards the speed of the gait last followed, the start
+trial's or the released target's: the own-gait rows' ``--default own``, the released rows, the
+transitions' default control after the target and the stabilization).
 ``--quick`` shortens everything (a smoke run: 1,200 frames, a subset of pairs, fewer samples).
 ``--unseen FILE`` (with RUN fitted with ``fit --exclude`` that trial): control by the file, held
 from frame 300 for --hold frames from every trial: its speed against the file's, and the MMD
@@ -163,8 +167,22 @@ def main() -> None:
         default=SpeedConfig.track_warp,
         help="beyond the paper: SpeedConfig.track_warp (a followed trial's speed kept by warping the gait)",
     )
+    ap.add_argument(
+        "--own-warp",
+        type=float,
+        default=SpeedConfig.own_warp,
+        help="beyond the paper: SpeedConfig.own_warp (under default control, the speed of the gait last "
+        "followed kept by warping the gait)",
+    )
+    ap.add_argument("--warp-window", type=float, default=SpeedConfig.warp_window, help="SpeedConfig's (s)")
+    ap.add_argument("--stall-pull", type=float, default=SpeedConfig.stall_pull, help="SpeedConfig's")
     args = ap.parse_args()
-    speed = SpeedConfig(track_warp=args.track_warp)
+    speed = SpeedConfig(
+        track_warp=args.track_warp,
+        own_warp=args.own_warp,
+        warp_window=args.warp_window,
+        stall_pull=args.stall_pull,
+    )
     frames = 1200 if args.quick else args.frames
     first = load_trained(args.run, args.variants[0], recipe=args.recipes[0])
     ctx0 = SynthesisContext.for_trained(first)
@@ -204,6 +222,7 @@ def main() -> None:
         ctx = SynthesisContext(trained.model, trained.latent, recipe=rule)
         gain = f", track gain {args.track_gain:g}" if args.track_gain else ""
         gain += f", track warp {args.track_warp:g}" if args.track_warp else ""
+        gain += f", own warp {args.own_warp:g}" if args.own_warp else ""
         print(f"\n== {variant}, recipe {recipe}, track rule {rule}{gain} ({len(trained.log)} epochs)")
         if "own" not in args.skip:
             for default in ("own", "hold"):
@@ -244,7 +263,10 @@ def main() -> None:
                     ctx,
                     labeller,
                     TransitionConfig(
-                        samples=samples, control=c, track_gain=args.track_gain, track_warp=args.track_warp
+                        samples=samples,
+                        control=c,
+                        track_gain=args.track_gain,
+                        speed=speed,
                     ),
                 )
                 within = tr.r_q[tr.switch : tr.switch + 60]
@@ -257,7 +279,8 @@ def main() -> None:
                     flush=True,
                 )
         if "stab" not in args.skip:
-            st = stabilization(ctx, labeller, StabilizationConfig(frames=min(frames, 1000)))
+            stab = StabilizationConfig(frames=min(frames, 1000), speed=speed)
+            st = stabilization(ctx, labeller, stab)
             diag = Stabilization.diagonal_mass
             near = Stabilization.near_diagonal_mass
             text = f"diagonal mass {diag(st.ratios):.3f}  (real {diag(st.reference):.3f}, "

@@ -425,6 +425,14 @@ def synthesize(
             "faster or slower to keep the trial's speed (0: off).",
         ),
     ] = SpeedConfig.track_warp,
+    own_warp: Annotated[
+        float,
+        typer.Option(
+            help="Beyond the paper: under default control, play the gait up to 1 +- OWN_WARP times "
+            "faster or slower to keep the speed of the gait last followed (the start trial's or the "
+            "last target's; 0: off).",
+        ),
+    ] = SpeedConfig.own_warp,
     foot_lock: Annotated[
         bool,
         typer.Option(
@@ -446,7 +454,7 @@ def synthesize(
         frames=frames,
         default=default,
         track_gain=track_gain,
-        speed=SpeedConfig(extrapolate=extrapolate, warp=warp, track_warp=track_warp),
+        speed=SpeedConfig(extrapolate=extrapolate, warp=warp, track_warp=track_warp, own_warp=own_warp),
     )
     if reset_every is not None:
         synthesis = dataclasses.replace(synthesis, reset_every=reset_every)

@@ -268,6 +268,10 @@ def test_a_latent_span_is_how_far_each_character_moved_and_splits_and_joins() ->
     assert span.moved() == pytest.approx([3.0, 0.2, 6.0])
     with pytest.raises(MotionManifoldError, match="different lengths"):
         span.extend(LatentSpan(np.zeros((1, 2)), length=2))
+    # from a start history (B, n, d): its last length + 1 states, the oldest held if fewer
+    walk = np.arange(10.0)[None, :, None] * np.array([1.0, 0.0])
+    assert LatentSpan(walk, length=3).moved() == pytest.approx([3.0])
+    assert LatentSpan(walk[:, :2], length=3).moved() == pytest.approx([1.0])
     # the training trials' reference: a trial walking 0.5 a frame, another too short to count
     X = np.concatenate([np.arange(10.0)[:, None] * [0.5, 0.0], np.zeros((2, 2))])
     assert span_moved(X, (0, 10, 12), 4) == pytest.approx(2.0)
@@ -330,7 +334,9 @@ def test_a_frozen_character_is_not_warped_and_the_governor_takes_all_of_its_erro
     trained: TrainedDynamics, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
-    driver = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], speed=SpeedConfig(warp=0.15))
+    # no stall pull (its own test below): the warp and the governor alone
+    speed = SpeedConfig(warp=0.15, stall_pull=0.0)
+    driver = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], speed=speed)
     monkeypatch.setattr(driver.span, "moved", lambda: np.zeros(1))  # it stays where it is
     seen = _warp_spy(driver, monkeypatch)
     command = ctx.speeds.high
@@ -345,6 +351,57 @@ def test_a_frozen_character_is_not_warped_and_the_governor_takes_all_of_its_erro
         # the whole error, no band left to a warp (within the range's clamp)
         expect = min(before + 0.8 * (command - walked) / 60.0, ctx.speeds.high - command)
         assert float(driver.governor.offset[0]) == pytest.approx(expect, abs=1e-9)
+
+
+def test_a_stalled_gait_is_pulled_along_one_trials_path_until_it_walks_again(
+    trained: TrainedDynamics, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """SpeedConfig.stall_pull: a speed-commanded character whose latent path stands still gets a
+    pull, by stall_pull, to a row of one of the two bracketing trials (on its path, not a blend of
+    two rows), and no warp; once it walks again, the warp and no stall pull."""
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    driver = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], speed=SpeedConfig(stall_pull=0.5))
+    moved = np.zeros(1)
+    monkeypatch.setattr(driver.span, "moved", lambda: moved)
+    seen = _warp_spy(driver, monkeypatch)
+    lo, hi = ctx.speeds.low, ctx.speeds.high
+    driver.command(0, SpeedCommand(SpeedTarget.hold(0.5 * (lo + hi)), "middle"))
+    rows = ctx.track_X.double()
+    for _ in range(3):
+        driver.step()
+        pull = seen[-1][1]
+        assert pull is not None and float(pull[1][0]) == pytest.approx(0.5)
+        assert driver.rate[0] == 1.0
+        dist = torch.cdist(pull[0][:1].double(), rows)[0]
+        assert float(dist.min()) < 1e-6  # a row of the data, not between two trials' rows
+        slow, fast, _ = ctx.speeds.bracket(driver.blend_speed[:1])
+        row = int(dist.argmin())
+        trial = int(np.searchsorted(np.asarray(ctx.phases.bounds), row, "right")) - 1
+        assert trial in (int(slow[0]), int(fast[0]))
+    moved[:] = 1e3  # it walks again
+    driver.step()
+    x, pull, _ = seen[-1]
+    assert pull is not None and torch.equal(pull[0][0], x[0])  # the warp's pull, to x_t
+    assert float(pull[1][0]) == pytest.approx(1.0 - driver.rate[0], abs=1e-6)
+    with pytest.raises(MotionManifoldError, match="stall pull"):
+        SpeedConfig(stall_pull=1.5)
+
+
+def _step_warped_towards(
+    driver: Driver,
+    seen: list[tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor] | None, torch.Tensor]],
+    speed: float,
+    reach: float,
+) -> None:
+    """One step of a batch of two: character 0 warped towards ``speed`` (its rate ``speed`` over
+    the unwarped speed walked, within 1 +- ``reach``: a pull to x_t by 1 - rate), 1 not warped."""
+    walked = driver.net_walked.mean().copy()
+    driver.step()
+    x, pull, _ = seen[-1]
+    expect = np.clip(speed / walked[0], 1.0 - reach, 1.0 + reach)
+    assert driver.rate[0] == pytest.approx(expect) and driver.rate[1] == 1.0
+    assert pull is not None and torch.equal(pull[0][0], x[0])
+    assert float(pull[1][0]) == pytest.approx(1.0 - expect, abs=1e-6) and float(pull[1][1]) == 0.0
 
 
 def test_a_character_following_a_trial_is_warped_towards_the_trials_speed(
@@ -362,13 +419,7 @@ def test_a_character_following_a_trial_is_warped_towards_the_trials_speed(
     k = ctx.track_names.index("07_12")
     driver.command(0, TrackCommand(k, "07_12"))
     for _ in range(10):
-        walked = driver.net_walked.mean().copy()
-        driver.step()
-        x, pull, _ = seen[-1]
-        expect = np.clip(ctx.track_speeds[k] / walked[0], 0.9, 1.1)
-        assert driver.rate[0] == pytest.approx(expect) and driver.rate[1] == 1.0
-        assert pull is not None and torch.equal(pull[0][0], x[0])
-        assert float(pull[1][0]) == pytest.approx(1.0 - expect, abs=1e-6) and float(pull[1][1]) == 0.0
+        _step_warped_towards(driver, seen, ctx.track_speeds[k], reach=0.1)
     pulled = Driver(ctx, hist, track_gain=0.5, speed=SpeedConfig(track_warp=0.1))
     pulled.command(0, TrackCommand(k, "07_12"))
     pulled.step()
@@ -381,3 +432,36 @@ def test_a_character_following_a_trial_is_warped_towards_the_trials_speed(
     assert (as_paper.rate == 1.0).all()
     with pytest.raises(MotionManifoldError, match="track warp"):
         SpeedConfig(track_warp=0.7)
+
+
+def test_under_default_control_the_gait_last_followed_keeps_its_speed_with_own_warp(
+    trained: TrainedDynamics, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """SpeedConfig.own_warp: character 0 starts in 07_04 (its speed kept), 1 from a latent point
+    (nothing to keep: not warped); after 07_12 is followed and released, 07_12's speed is kept;
+    the paper's recipe leaves default control to the network."""
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    hist = torch.cat([ctx.history(Start("07_04", 0.3))[None]] * 2)
+    k4, k12 = ctx.track_names.index("07_04"), ctx.track_names.index("07_12")
+    cfg = SpeedConfig(own_warp=0.1)
+    driver = Driver(ctx, hist, speed=cfg, start_tracks=[k4, None])
+    monkeypatch.setattr(driver.span, "moved", lambda: np.full(2, 1e3))  # both walk a gait
+    seen = _warp_spy(driver, monkeypatch)
+    assert driver.kept_speed[0] == pytest.approx(ctx.track_speeds[k4]) and np.isnan(driver.kept_speed[1])
+    for _ in range(5):
+        _step_warped_towards(driver, seen, ctx.track_speeds[k4], reach=0.1)
+    driver.command(0, TrackCommand(k12, "07_12"))
+    driver.step()
+    driver.command(0, None)  # released: 07_12's speed is kept
+    walked = driver.net_walked.mean().copy()
+    driver.step()
+    assert driver.rate[0] == pytest.approx(np.clip(ctx.track_speeds[k12] / walked[0], 0.9, 1.1))
+    one = driver.take([0])
+    assert one.kept_speed == pytest.approx([ctx.track_speeds[k12]])
+    one.extend(driver.take([1]))
+    assert one.kept_speed[0] == pytest.approx(ctx.track_speeds[k12]) and np.isnan(one.kept_speed[1])
+    paper = SynthesisContext(trained.model, trained.latent, recipe="paper")
+    as_paper = Driver(paper, hist, speed=cfg, start_tracks=[k4, None])
+    monkeypatch.setattr(as_paper.span, "moved", lambda: np.full(2, 1e3))
+    as_paper.step()
+    assert (as_paper.rate == 1.0).all()

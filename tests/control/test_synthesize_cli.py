@@ -138,6 +138,10 @@ def test_synthesize_under_a_speed_ramp_records_the_command(trained_run: Path, tm
             ["--start", "07_04@0.1", "--warp", "0.6"],
             r"speed warp \(--warp\) must be in \[0, 0\.5\), got 0\.6",
         ),
+        (
+            ["--start", "07_04@0.1", "--own-warp", "-0.1"],
+            r"own warp \(--own-warp\) must be in \[0, 0\.5\), got -0\.1",
+        ),
     ],
 )
 def test_bad_requests_are_one_line_errors(

@@ -139,7 +139,7 @@ class Driver:
         # training trials' does: a frozen one is not warped (its glide would be played at the
         # commanded speed)
         span = max(1, round(SPAN * fps))
-        self.span = LatentSpan(self.controller.x.double().cpu().numpy(), span)
+        self.span = LatentSpan(torch.as_tensor(history).double().cpu().numpy(), span)
         self._span_data = span_moved(ctx.latent.X, ctx.latent.frames.bounds, span)
         self.heading_cfg = HeadingConfig() if heading is None else heading
         self._yaw = (float(stats.mean[YAW_RATE]), float(stats.std[YAW_RATE]))
@@ -156,9 +156,14 @@ class Driver:
         self.blend_speed = np.full(B, np.nan)
         self.default = default
         self._held: list[Command] = [None] * B  # what None stands for under "hold"
+        # the speed of the gait each character last followed (its start trial's, a trial's, a
+        # speed command's final one), what SpeedConfig.own_warp keeps under default control; NaN:
+        # none (a latent-point start or target, a stop)
+        self.kept_speed = np.full(B, np.nan)
         for b, t in enumerate(start_tracks or ()):
             if t is not None:
                 self._held[b] = self._hold_of(TrackCommand(t, ""), b)
+                self.kept_speed[b] = self._track_speed(t)
         if default == "hold":
             for b in range(B):
                 self.command(b, None)
@@ -190,7 +195,7 @@ class Driver:
         out._since, out._rows = self._since[idx].copy(), self._rows[idx].copy()
         out._track_before, out.blend_speed = self._track_before[idx].copy(), self.blend_speed[idx].copy()
         out.heading, out.yaw_rate = self.heading[idx].copy(), self.yaw_rate[idx].copy()
-        for name in ("goal", "turning", "_cruise", "_turn_row", "_stall"):
+        for name in ("goal", "turning", "_cruise", "_turn_row", "_stall", "kept_speed"):
             setattr(out, name, getattr(self, name)[idx].copy())
         where = {int(b): i for i, b in enumerate(idx)}
         out._points = {where[b]: pk for b, pk in self._points.items() if b in where}
@@ -216,7 +221,8 @@ class Driver:
         self._rows = np.concatenate([self._rows, other._rows])
         self._track_before = np.concatenate([self._track_before, other._track_before])
         self.blend_speed = np.concatenate([self.blend_speed, other.blend_speed])
-        for name in ("heading", "yaw_rate", "goal", "turning", "_cruise", "_turn_row", "_stall"):
+        kept = ("heading", "yaw_rate", "goal", "turning", "_cruise", "_turn_row", "_stall", "kept_speed")
+        for name in kept:
             setattr(self, name, np.concatenate([getattr(self, name), getattr(other, name)]))
         self._points.update({B + b: pk for b, pk in other._points.items()})
         self.walked.extend(other.walked)
@@ -297,6 +303,8 @@ class Driver:
         self._turn_row[b] = -1
         if isinstance(cmd, TrackCommand | SpeedCommand | HeadingCommand | StopCommand):
             self._held[b] = self._hold_of(cmd, b)
+        if cmd is not None:
+            self.kept_speed[b] = self._kept_speed_of(cmd, b)
         self.commands[b] = cmd
         self._since[b] = 0
         self._points.pop(b, None)
@@ -355,6 +363,24 @@ class Driver:
         target = HeadingTarget(speed, heading=goal)
         return HeadingCommand(target, f"hold {target.spec}")
 
+    def _track_speed(self, track: int) -> float:
+        """A trial's (or file target's) speed, NaN for a stop trial: a gait's speed to keep."""
+        styles = self.ctx.styles
+        if track < len(styles) and styles[track].kind == STOP:
+            return float("nan")
+        return float(self.ctx.track_speeds[track])
+
+    def _kept_speed_of(self, cmd: Command, b: int) -> float:
+        """The speed of the gait ``cmd`` (not None) leaves character b in (see kept_speed)."""
+        if isinstance(cmd, TrackCommand):
+            return self._track_speed(cmd.track)
+        if isinstance(cmd, SpeedCommand):
+            return float(cmd.target.end)
+        if isinstance(cmd, HeadingCommand):
+            speed = cmd.target.speed
+            return float(self._cruise[b]) if speed is None else float(speed.end)
+        return float("nan")  # a stop, a latent point
+
     def label(self, b: int) -> str:
         """What character b follows now ("" for default control)."""
         cmd = self.commands[b]
@@ -378,6 +404,8 @@ class Driver:
         standing: list[int] = []  # stopped characters that stand (their stop trial has ended)
         for b in on_track:
             track[b] = self._track_of(b)
+        # the warp plays a walking character's gait, not a frozen one's glide
+        walking = self.span.moved() >= FROZEN * self._span_data
         if on_track or on_point or on_speed or on_turn:
             idx = np.zeros((B, n), dtype=np.int64)
             if on_track:
@@ -393,7 +421,8 @@ class Driver:
             for b in on_point:
                 pk = self._point_context(b)
                 states[b], projected[b] = pk.states, pk.projected
-            speed_pull = bool(on_speed) and max(self.speed.pull, self.speed.top_pull, self.speed.warp) > 0
+            sp = self.speed
+            speed_pull = bool(on_speed) and max(sp.pull, sp.top_pull, sp.warp, sp.stall_pull) > 0
             track_pull = bool(on_track) and self.track_gain > 0
             turn_pull = bool(on_turn) and max(self.heading_cfg.pull, self.heading_cfg.veer_pull) > 0
             # the paper's recipe follows a track as the paper does (its reproduction stays the paper's)
@@ -402,8 +431,6 @@ class Driver:
             gains = np.zeros(B)
             pulled = speed_pull or track_pull or turn_pull or track_warp
             goals = torch.zeros_like(x) if pulled else x
-            # the warp plays a walking character's gait, not a frozen one's glide
-            walking = self.span.moved() >= FROZEN * self._span_data
             if on_speed:
                 c = np.asarray(on_speed, dtype=np.int64)
                 sc, next_states, speed_gains, rate = self._speed_states(x, c, walking[c])
@@ -442,8 +469,9 @@ class Driver:
                 on = np.zeros(B, dtype=bool)
                 on[on_track + on_point + on_speed + on_turn] = True
                 mask = torch.as_tensor(on, device=ctx.device)
+        pull = self._warp_own(x, walking, pull)
         frame = self.controller.step(target, mask, pull)
-        if max(self.speed.warp, self.speed.track_warp) > 0:
+        if max(self.speed.warp, self.speed.track_warp, self.speed.stall_pull, self.speed.own_warp) > 0:
             self.span.observe(frame.latent.double().cpu().numpy())
         if standing:
             frame = self._stand(frame, standing)
@@ -486,6 +514,26 @@ class Driver:
             walking & ~stops, warp_rate(speeds, self.net_walked.mean()[chars], self.speed.track_warp), 1.0
         )
         self._warp_pull(x, chars, rate, gains, goals)
+
+    def _warp_own(
+        self, x: torch.Tensor, walking: NDArray[np.bool_], pull: tuple[torch.Tensor, torch.Tensor] | None
+    ) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """SpeedConfig.own_warp: characters under default control ("own", the tracking recipe)
+        walking a gait are warped towards the speed of the gait they last followed (kept_speed);
+        ``pull`` (this step's, or None) with their warp added."""
+        if self.speed.own_warp == 0 or self.ctx.recipe != "tracking":
+            return pull
+        idle = np.asarray([c is None for c in self.commands]) & np.isfinite(self.kept_speed) & walking
+        chars = np.flatnonzero(idle)
+        if not chars.size:
+            return pull
+        rate = warp_rate(self.kept_speed[chars], self.net_walked.mean()[chars], self.speed.own_warp)
+        if pull is None:
+            goals, gains = x.clone(), np.zeros(self.batch)
+        else:
+            goals, gains = pull[0].clone(), pull[1].double().cpu().numpy().copy()
+        self._warp_pull(x, chars, rate, gains, goals)
+        return goals, torch.as_tensor(gains, device=self.ctx.device)
 
     def _warp_pull(
         self, x: torch.Tensor, chars: NDArray[np.int64], rate: Array, gains: Array, goals: torch.Tensor
@@ -640,6 +688,8 @@ class Driver:
         blend = self.governor.blend_speed(chars, command, walked, warping)
         gains = np.maximum(self.speed.pull, self.governor.top_pull(blend, command, walked))
         rate = np.where(warping & (gains == 0), self.governor.rate(command, walked), 1.0)
+        # a stalled gait (not walking) is pulled along the data's path until it walks again
+        gains = np.where(walking, gains, np.maximum(gains, self.speed.stall_pull))
         self.blend_speed[chars] = blend
         slow, fast, w = ctx.speeds.bracket(blend)
         xc = x[torch.as_tensor(chars, device=ctx.device)]
@@ -667,6 +717,13 @@ class Driver:
             else:
                 projected = self.controller.project(states)
             goal = torch.lerp(nxt[0], nxt[1], weight[:, :, 0])
+            stalled = np.flatnonzero(~walking & (gains > 0))
+            if stalled.size:
+                # a stalled gait's goal is one trial's next row, on its path: the blend of two
+                # trials' rows can itself be a fixed point of the nearest-row alignment
+                fast_lead = torch.as_tensor(w[stalled] >= 0.5, device=ctx.device)[:, None]
+                at = torch.as_tensor(stalled, device=ctx.device)
+                goal[at] = torch.where(fast_lead, nxt[1][at], nxt[0][at])
         return ControlContext(states, projected), goal, gains, rate
 
     def _track_rows(

@@ -71,15 +71,33 @@ class SpeedConfig:
     # slower than DYN steps it (0.15: 0.85-1.15 times); 0 is off. Characters under a pull do not
     # warp. benchmarks/bench_speed.py --warp and bench_turning.py --warp measure it
     warp: float = 0.15
-    # seconds of unwarped forward velocity the warp's rate goes by: about a step, shorter than
-    # ``window`` (a stride) so that the rate lags a changing gait less
-    warp_window: float = 0.5
+    # seconds of unwarped forward velocity the warp's rate (and under a warp the governor) goes
+    # by: a fifth of a step, so that the rate follows the gait's own speed changes within a step
+    # or two instead of lagging them. On subject 07 (bench_speed.py --warp-window) held speeds
+    # settle within 1.5 s for 37/38 commands against 31/38 with 0.5 s (about a step), and the
+    # within-step speed modulation stays within the real trials' (median 0.11; 0.14 with 0.5 s)
+    warp_window: float = 0.1
     # the same warp for a character that follows a trial's track (not a stop) under the tracking
     # recipe (the paper's follows tracks as the paper does): the rate is the trial's speed over the
     # speed walked in the network's own time, within 1 +- track_warp, so that "walk like 07_12"
     # keeps 07_12's speed; 0 is off (beyond the paper; bench_steering.py --track-warp,
     # bench_turning.py --track-warp)
     track_warp: float = 0.15
+    # a stalled gait restarted: a speed-commanded character whose latent path stands still (the
+    # warp's frozen test, LatentSpan) moves this fraction of the way to the next row of the lead
+    # one of the two trials it blends (their blend can be a fixed point) until it walks again; 0
+    # is off. Without it the gait stops for up to a second at a time while its root glides on
+    # (bench_speed.py --stall-pull). Not for a followed trial: there the same pull to the track's
+    # next row settled held control within 1.5 s for 81.8% of pairs against 98.5% without
+    stall_pull: float = 0.5
+    # the same warp for a character under default control ("own": the network's own gait, under
+    # the tracking recipe), towards the speed of the gait it last followed: its start trial's,
+    # the trial or speed it was last commanded (Driver.kept_speed), within 1 +- own_warp; 0 is
+    # off. Beyond the paper, which leaves default control to the network: on subject 07
+    # (bench_steering.py --own-warp 0 for the network alone) the start trial's speed is kept
+    # within 10% for 12/12 trials against 8/12 (slope 0.88 against 0.42), a released target's
+    # for 100% of the 132 pairs against 59%
+    own_warp: float = 0.15
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.gain) and self.gain >= 0):
@@ -92,9 +110,15 @@ class SpeedConfig:
             raise MotionManifoldError(f"speed pull must be in [0, 1], got {self.pull}")
         if not 0.0 <= self.top_pull <= 1.0:
             raise MotionManifoldError(f"speed top pull must be in [0, 1], got {self.top_pull}")
+        if not 0.0 <= self.stall_pull <= 1.0:
+            raise MotionManifoldError(f"speed stall pull must be in [0, 1], got {self.stall_pull}")
         if not (math.isfinite(self.warp_window) and self.warp_window > 0):
             raise MotionManifoldError(f"speed warp window must be > 0 s, got {self.warp_window}")
-        for what, flag, reach in (("track", "track-warp", self.track_warp), ("speed", "warp", self.warp)):
+        for what, flag, reach in (
+            ("track", "track-warp", self.track_warp),
+            ("speed", "warp", self.warp),
+            ("own", "own-warp", self.own_warp),
+        ):
             if not (math.isfinite(reach) and 0.0 <= reach < 0.5):
                 raise MotionManifoldError(f"{what} warp (--{flag}) must be in [0, 0.5), got {reach}")
         if self.align not in ("nearest", "phase"):
@@ -265,10 +289,15 @@ class LatentSpan:
     (which stays, or jitters on the spot: its frame-to-frame steps need not be small)."""
 
     def __init__(self, x: Array, length: int) -> None:
-        """``x`` (B, d): the states now, as if held for ``length`` frames."""
+        """``x`` (B, d): the states now, as if held for ``length`` frames; or (B, n, d): each
+        character's n latest states (its start history), the oldest held where n <= ``length``."""
         if length < 1:
             raise MotionManifoldError(f"a latent span needs >= 1 frame, got {length}")
-        self._trail = np.repeat(np.asarray(x, dtype=np.float64)[None], length + 1, axis=0)
+        x = np.asarray(x, dtype=np.float64)
+        trail = x[:, None] if x.ndim == 2 else x
+        trail = trail[:, -(length + 1) :]
+        pad = np.repeat(trail[:, :1], length + 1 - trail.shape[1], axis=1)
+        self._trail = np.concatenate([pad, trail], axis=1).transpose(1, 0, 2).copy()
         self._slot = 0  # where the oldest state is
 
     def observe(self, x: Array) -> None:

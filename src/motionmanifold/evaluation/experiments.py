@@ -15,7 +15,7 @@ r_p(t), r_q(t), r_o(t) are the shares of kept samples labelled p, q or another t
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from itertools import pairwise
 
 import numpy as np
@@ -39,6 +39,9 @@ class StabilizationConfig:
     window: int = 40
     seed: int = 0
     reset_every: int = SynthesisConfig.reset_every
+    # how the characters are governed; beyond the paper, under the tracking recipe, its own_warp
+    # keeps the start trial's speed by the time warp
+    speed: SpeedConfig = field(default_factory=SpeedConfig)
 
 
 @dataclass(frozen=True)
@@ -52,7 +55,8 @@ class TransitionConfig:
     reset_every: int = SynthesisConfig.reset_every
     track_gain: float = SynthesisConfig.track_gain
     # beyond the paper, under the tracking recipe: the followed trial's speed kept by the time warp
-    track_warp: float = SpeedConfig.track_warp
+    # (track_warp), and the target's after it, under default control (own_warp)
+    speed: SpeedConfig = field(default_factory=SpeedConfig)
 
     @property
     def frames(self) -> int:
@@ -157,7 +161,10 @@ def stabilization(
     ]
     initial = np.repeat(np.arange(len(f.names)), cfg.phases)
     s = synthesize(
-        ctx, starts, [[] for _ in starts], SynthesisConfig(frames=cfg.frames, reset_every=cfg.reset_every)
+        ctx,
+        starts,
+        [[] for _ in starts],
+        SynthesisConfig(frames=cfg.frames, reset_every=cfg.reset_every, speed=cfg.speed),
     )
     n = cfg.frames // cfg.window
     windows = s.poses[:, : n * cfg.window].reshape(len(starts) * n, cfg.window, -1)
@@ -192,7 +199,7 @@ def transition(
         frames=cfg.frames,
         reset_every=cfg.reset_every,
         track_gain=cfg.track_gain,
-        speed=SpeedConfig(track_warp=cfg.track_warp),
+        speed=cfg.speed,
     )
     s = synthesize(ctx, starts, plans, synthesis)
     L = cfg.label_window

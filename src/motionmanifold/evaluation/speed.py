@@ -42,6 +42,18 @@ def centred_speed(motion: Motion, window: int) -> Array:
     return windowed_speed(motion.root_positions, motion.fps, window, centred=True)
 
 
+def speed_modulation(motion: Motion, seconds: float = 0.1) -> float:
+    """How much the walking speed varies within a step: the standard deviation of the horizontal
+    root speed over ``seconds`` (centred windows) over its mean, a fraction. A real walk speeds up
+    and slows down with each step (subject 07's trials: 0.07-0.16); a root that glides at one
+    speed scores 0. NaN for a motion too short or standing."""
+    speed = centred_speed(motion, max(2, round(seconds * motion.fps)))
+    speed = speed[np.isfinite(speed)]
+    if speed.size < 2 or speed.mean() <= 0:
+        return float("nan")
+    return float(speed.std() / speed.mean())
+
+
 def settling_time(speed: Array, command: float, tolerance: float, start: int) -> int | None:
     """Frames after ``start`` until ``speed`` enters ``command`` +- ``tolerance`` (absolute, m/s)
     and stays there to the end; None if it is outside at the end."""
@@ -68,6 +80,7 @@ class HeldSpeed:
     jerk: float = float("nan")  # mean |d^3 p / dt^3| of the joints over the tail (m/s^3)
     # foot skating of the tail with the standing feet locked (features.footlock), beyond the paper
     skating_locked: float = float("nan")
+    modulation: float = float("nan")  # the tail's within-step speed variation (speed_modulation)
 
     @property
     def error(self) -> float:
@@ -158,6 +171,7 @@ def held_speeds(
                 finite=bool(np.isfinite(played.poses[b]).all()),
                 jerk=mean_jerk(tail_motion),
                 skating_locked=foot_skating(locked),
+                modulation=speed_modulation(tail_motion),
             )
         )
     return out

@@ -18,6 +18,7 @@ from motionmanifold.control.speed import (
     SpeedTarget,
     WalkedSpeed,
     span_moved,
+    warp_rate,
 )
 from motionmanifold.control.synthesis import SynthesisConfig, synthesize
 from motionmanifold.dynamics.run import TrainedDynamics
@@ -245,6 +246,8 @@ def test_the_warp_rate_is_the_command_over_the_unwarped_speed_within_its_reach()
     np.testing.assert_allclose(gov.rate(command, walked), [1.0, 1.2 / 1.25, 1.15, 0.85, 1.0])
     off = SpeedGovernor(1, 60.0, SpeedConfig(warp=0.0), m)
     np.testing.assert_array_equal(off.rate(command, walked), np.ones(5))
+    # no speed to keep (a stop's track, a latent point): not warped
+    np.testing.assert_array_equal(warp_rate(np.array([np.nan]), np.array([1.0]), 0.15), [1.0])
     for bad in (-0.1, 0.5, float("nan")):
         with pytest.raises(MotionManifoldError, match="speed warp"):
             SpeedConfig(warp=bad)

@@ -506,13 +506,8 @@ class Driver:
         """SpeedConfig.track_warp: a character following a trial's track (not a stop's), walking a
         gait (``walking``, one per char), is warped towards the trial's speed (into ``gains`` and
         ``goals``)."""
-        ctx = self.ctx
-        speeds = np.asarray(ctx.track_speeds)[track[chars]]
-        styles = ctx.styles
-        stops = np.asarray([t < len(styles) and styles[t].kind == STOP for t in track[chars]], dtype=bool)
-        rate = np.where(
-            walking & ~stops, warp_rate(speeds, self.net_walked.mean()[chars], self.speed.track_warp), 1.0
-        )
+        speeds = np.asarray([self._track_speed(int(t)) for t in track[chars]])  # NaN: a stop's, rate 1
+        rate = np.where(walking, warp_rate(speeds, self.net_walked.mean()[chars], self.speed.track_warp), 1.0)
         self._warp_pull(x, chars, rate, gains, goals)
 
     def _warp_own(

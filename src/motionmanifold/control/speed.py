@@ -273,7 +273,8 @@ class WalkedSpeed:
 
 def warp_rate(command: Array, walked: Array, reach: float) -> Array:
     """The time warp's rate: ``command`` / ``walked`` (m/s, both (B,)) within 1 +- ``reach``; 1
-    where the walked speed is not known or not positive, or ``reach`` is 0."""
+    where the walked speed is not known or not positive, the command is NaN (no speed to keep),
+    or ``reach`` is 0."""
     command = np.asarray(command, dtype=np.float64)
     if reach == 0:
         return np.ones_like(command)

@@ -26,6 +26,8 @@ rows are of default control and have no track to follow).
 control, the gait time-warped by up to 1 +- W towards the speed of the gait last followed, the start
 trial's or the released target's: the own-gait rows' ``--default own``, the released rows, the
 transitions' default control after the target and the stabilization).
+``--pace P`` synthesizes with SpeedConfig.pace = P (beyond the paper: every warped step rescaled
+towards the training trials' latent step length there, control/pace.py).
 ``--quick`` shortens everything (a smoke run: 1,200 frames, a subset of pairs, fewer samples).
 ``--unseen FILE`` (with RUN fitted with ``fit --exclude`` that trial): control by the file, held
 from frame 300 for --hold frames from every trial: its speed against the file's, and the MMD
@@ -175,6 +177,12 @@ def main() -> None:
         "followed kept by warping the gait)",
     )
     ap.add_argument("--warp-window", type=float, default=SpeedConfig.warp_window, help="SpeedConfig's (s)")
+    ap.add_argument(
+        "--pace",
+        type=float,
+        default=SpeedConfig.pace,
+        help="beyond the paper: SpeedConfig.pace (the data's pace)",
+    )
     ap.add_argument("--stall-pull", type=float, default=SpeedConfig.stall_pull, help="SpeedConfig's")
     args = ap.parse_args()
     speed = SpeedConfig(
@@ -182,6 +190,7 @@ def main() -> None:
         own_warp=args.own_warp,
         warp_window=args.warp_window,
         stall_pull=args.stall_pull,
+        pace=args.pace,
     )
     frames = 1200 if args.quick else args.frames
     first = load_trained(args.run, args.variants[0], recipe=args.recipes[0])
@@ -223,6 +232,7 @@ def main() -> None:
         gain = f", track gain {args.track_gain:g}" if args.track_gain else ""
         gain += f", track warp {args.track_warp:g}" if args.track_warp else ""
         gain += f", own warp {args.own_warp:g}" if args.own_warp else ""
+        gain += f", pace {args.pace:g}" if args.pace else ""
         print(f"\n== {variant}, recipe {recipe}, track rule {rule}{gain} ({len(trained.log)} epochs)")
         if "own" not in args.skip:
             for default in ("own", "hold"):

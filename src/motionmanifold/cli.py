@@ -433,6 +433,14 @@ def synthesize(
             "last target's; 0: off).",
         ),
     ] = SpeedConfig.own_warp,
+    pace: Annotated[
+        float,
+        typer.Option(
+            help="Beyond the paper: rescale each warped step towards the training trials' latent step "
+            "length at that place, by (theirs / the network's) ** PACE (0: off, 1: their pace), so "
+            "that the legs swing at the data's cadence.",
+        ),
+    ] = SpeedConfig.pace,
     foot_lock: Annotated[
         bool,
         typer.Option(
@@ -454,7 +462,9 @@ def synthesize(
         frames=frames,
         default=default,
         track_gain=track_gain,
-        speed=SpeedConfig(extrapolate=extrapolate, warp=warp, track_warp=track_warp, own_warp=own_warp),
+        speed=SpeedConfig(
+            extrapolate=extrapolate, warp=warp, track_warp=track_warp, own_warp=own_warp, pace=pace
+        ),
     )
     if reset_every is not None:
         synthesis = dataclasses.replace(synthesis, reset_every=reset_every)

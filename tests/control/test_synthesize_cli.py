@@ -142,6 +142,7 @@ def test_synthesize_under_a_speed_ramp_records_the_command(trained_run: Path, tm
             ["--start", "07_04@0.1", "--own-warp", "-0.1"],
             r"own warp \(--own-warp\) must be in \[0, 0\.5\), got -0\.1",
         ),
+        (["--start", "07_04@0.1", "--pace", "2"], r"speed pace \(--pace\) must be in \[0, 1\], got 2"),
     ],
 )
 def test_bad_requests_are_one_line_errors(

@@ -35,6 +35,7 @@ from ..features.pose import FORWARD, LATERAL, YAW_RATE
 from .context import SynthesisContext
 from .controller import ControlContext, Controller, Frame
 from .heading import HeadingConfig, HeadingTarget, steer, wrap, wrapped_degrees
+from .pace import DataPace, pace_factor, predicted_steps
 from .speed import (
     LatentSpan,
     SpeedConfig,
@@ -141,6 +142,10 @@ class Driver:
         span = max(1, round(SPAN * fps))
         self.span = LatentSpan(torch.as_tensor(history).double().cpu().numpy(), span)
         self._span_data = span_moved(ctx.latent.X, ctx.latent.frames.bounds, span)
+        # SpeedConfig.pace: the data's step lengths, and the length of DYN's own step at each
+        # character's last step (NaN: not known yet), what a warped step is rescaled by
+        self._pace = DataPace(ctx.latent.X, ctx.latent.frames.bounds) if self.speed.pace > 0 else None
+        self.own_step = np.full(B, np.nan)
         self.heading_cfg = HeadingConfig() if heading is None else heading
         self._yaw = (float(stats.mean[YAW_RATE]), float(stats.std[YAW_RATE]))
         self.heading = np.zeros(B) if headings is None else np.asarray(headings, dtype=np.float64).copy()
@@ -195,7 +200,7 @@ class Driver:
         out._since, out._rows = self._since[idx].copy(), self._rows[idx].copy()
         out._track_before, out.blend_speed = self._track_before[idx].copy(), self.blend_speed[idx].copy()
         out.heading, out.yaw_rate = self.heading[idx].copy(), self.yaw_rate[idx].copy()
-        for name in ("goal", "turning", "_cruise", "_turn_row", "_stall", "kept_speed"):
+        for name in ("goal", "turning", "_cruise", "_turn_row", "_stall", "kept_speed", "own_step"):
             setattr(out, name, getattr(self, name)[idx].copy())
         where = {int(b): i for i, b in enumerate(idx)}
         out._points = {where[b]: pk for b, pk in self._points.items() if b in where}
@@ -221,7 +226,17 @@ class Driver:
         self._rows = np.concatenate([self._rows, other._rows])
         self._track_before = np.concatenate([self._track_before, other._track_before])
         self.blend_speed = np.concatenate([self.blend_speed, other.blend_speed])
-        kept = ("heading", "yaw_rate", "goal", "turning", "_cruise", "_turn_row", "_stall", "kept_speed")
+        kept = (
+            "heading",
+            "yaw_rate",
+            "goal",
+            "turning",
+            "_cruise",
+            "_turn_row",
+            "_stall",
+            "kept_speed",
+            "own_step",
+        )
         for name in kept:
             setattr(self, name, np.concatenate([getattr(self, name), getattr(other, name)]))
         self._points.update({B + b: pk for b, pk in other._points.items()})
@@ -438,7 +453,9 @@ class Driver:
                 if speed_pull:
                     gains[c], goals[c] = speed_gains, next_states
                     warped = rate != 1.0  # the others keep their speed pull (or none)
-                    self._warp_pull(x, c[warped], rate[warped], gains, goals)
+                    self._warp_pull(
+                        x, c[warped], rate[warped], gains, goals, self._short_at_top(c[warped], rate[warped])
+                    )
                 self.rate[c] = rate
             target = ControlContext(states, projected)
             if track_pull:
@@ -470,7 +487,12 @@ class Driver:
                 on[on_track + on_point + on_speed + on_turn] = True
                 mask = torch.as_tensor(on, device=ctx.device)
         pull = self._warp_own(x, walking, pull)
+        before = x.double().cpu().numpy() if self._pace is not None else None
         frame = self.controller.step(target, mask, pull)
+        if before is not None:
+            goals_, gains_ = (None, None) if pull is None else (p.double().cpu().numpy() for p in pull)
+            after = frame.latent.double().cpu().numpy()
+            self.own_step = predicted_steps(before, after, goals_, gains_, self.own_step)
         if max(self.speed.warp, self.speed.track_warp, self.speed.stall_pull, self.speed.own_warp) > 0:
             self.span.observe(frame.latent.double().cpu().numpy())
         if standing:
@@ -531,13 +553,37 @@ class Driver:
         return goals, torch.as_tensor(gains, device=self.ctx.device)
 
     def _warp_pull(
-        self, x: torch.Tensor, chars: NDArray[np.int64], rate: Array, gains: Array, goals: torch.Tensor
+        self,
+        x: torch.Tensor,
+        chars: NDArray[np.int64],
+        rate: Array,
+        gains: Array,
+        goals: torch.Tensor,
+        unslowed: NDArray[np.bool_] | None = None,
     ) -> None:
         """The warp of these characters as the controller's pull: x_t + rate (x_pred - x_t) is the
-        pull to x_t by 1 - rate (into ``gains`` and ``goals``); their rates kept for _warp_root."""
+        pull to x_t by 1 - rate (into ``gains`` and ``goals``); their rates kept for _warp_root.
+        Under SpeedConfig.pace the step is also rescaled to the data's pace, x_t + rate f (x_pred -
+        x_t), where f is not below 1 for the ``unslowed`` (one per char); the root moves by the
+        rate alone."""
         ct = torch.as_tensor(chars, device=self.ctx.device)
-        gains[chars], goals[ct] = 1.0 - rate, x[ct].to(goals)
+        f = np.ones(len(chars))
+        if self._pace is not None and len(chars):
+            ref = self._pace.at(x[ct].double().cpu().numpy())
+            f = pace_factor(ref, self.own_step[chars], self.speed.pace)
+            if unslowed is not None:
+                f = np.where(unslowed, np.maximum(f, 1.0), f)
+        gains[chars], goals[ct] = 1.0 - rate * f, x[ct].to(goals)
         self.rate[chars] = rate
+
+    def _short_at_top(self, chars: NDArray[np.int64], rate: Array) -> NDArray[np.bool_]:
+        """Which of these speed-commanded characters (warped at ``rate``) are blended at the top
+        of the governor's range and still short of their command at that rate: the pace must not
+        slow them (they walk as fast as the trials let them)."""
+        command = np.asarray([self.commanded_speed(int(b)) for b in chars], dtype=np.float64)
+        at_top = self.blend_speed[chars] >= self.governor.bounds[1] - 1e-9
+        with np.errstate(invalid="ignore"):
+            return np.asarray(at_top & (self.net_walked.mean()[chars] * rate < command), dtype=np.bool_)
 
     def _warp_root(self, frame: Frame) -> Frame:
         """A warped character covers ``rate`` frames of its gait in one: its root moves (and

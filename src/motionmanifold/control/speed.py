@@ -98,6 +98,12 @@ class SpeedConfig:
     # within 10% for 12/12 trials against 8/12 (slope 0.88 against 0.42), a released target's
     # for 100% of the 132 pairs against 59%
     own_warp: float = 0.15
+    # the data's pace (control/pace.py), beyond the paper: every warped character's latent step
+    # (speed, track and own warps) is rescaled by (data's step length there / DYN's) ** pace,
+    # within 0.5-2, before the warp's rate; 0 is off. A speed-commanded character at the top of
+    # the governor's range that the rate cannot bring up to its command is not slowed by it
+    # (speed before pace). bench_speed.py --also pace=1 measures it
+    pace: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.gain) and self.gain >= 0):
@@ -112,6 +118,8 @@ class SpeedConfig:
             raise MotionManifoldError(f"speed top pull must be in [0, 1], got {self.top_pull}")
         if not 0.0 <= self.stall_pull <= 1.0:
             raise MotionManifoldError(f"speed stall pull must be in [0, 1], got {self.stall_pull}")
+        if not (math.isfinite(self.pace) and 0.0 <= self.pace <= 1.0):
+            raise MotionManifoldError(f"speed pace (--pace) must be in [0, 1], got {self.pace:g}")
         if not (math.isfinite(self.warp_window) and self.warp_window > 0):
             raise MotionManifoldError(f"speed warp window must be > 0 s, got {self.warp_window}")
         for what, flag, reach in (

@@ -453,9 +453,8 @@ class Driver:
                 if speed_pull:
                     gains[c], goals[c] = speed_gains, next_states
                     warped = rate != 1.0  # the others keep their speed pull (or none)
-                    self._warp_pull(
-                        x, c[warped], rate[warped], gains, goals, self._short_at_top(c[warped], rate[warped])
-                    )
+                    top = None if self._pace is None else self._short_at_top(c[warped], rate[warped])
+                    self._warp_pull(x, c[warped], rate[warped], gains, goals, top)
                 self.rate[c] = rate
             target = ControlContext(states, projected)
             if track_pull:

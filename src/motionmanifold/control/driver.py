@@ -488,12 +488,12 @@ class Driver:
         pull = self._warp_own(x, walking, pull)
         before = x.double().cpu().numpy() if self._pace is not None else None
         frame = self.controller.step(target, mask, pull)
+        after = frame.latent.double().cpu().numpy()  # what the span and the pace read
         if before is not None:
             goals_, gains_ = (None, None) if pull is None else (p.double().cpu().numpy() for p in pull)
-            after = frame.latent.double().cpu().numpy()
             self.own_step = predicted_steps(before, after, goals_, gains_, self.own_step)
         if max(self.speed.warp, self.speed.track_warp, self.speed.stall_pull, self.speed.own_warp) > 0:
-            self.span.observe(frame.latent.double().cpu().numpy())
+            self.span.observe(after)
         if standing:
             frame = self._stand(frame, standing)
         self.net_walked.observe(self._forward_speed(frame.pose))
@@ -580,7 +580,7 @@ class Driver:
         of the governor's range and still short of their command at that rate: the pace must not
         slow them (they walk as fast as the trials let them)."""
         command = np.asarray([self.commanded_speed(int(b)) for b in chars], dtype=np.float64)
-        at_top = self.blend_speed[chars] >= self.governor.bounds[1] - 1e-9
+        at_top = self.governor.at_top(self.blend_speed[chars])
         with np.errstate(invalid="ignore"):
             return np.asarray(at_top & (self.net_walked.mean()[chars] * rate < command), dtype=np.bool_)
 

@@ -396,9 +396,13 @@ class SpeedGovernor:
         the walked speed is not known yet or warp is off."""
         return warp_rate(command, walked, self.cfg.warp)
 
+    def at_top(self, blend: Array) -> NDArray[np.bool_]:
+        """Which blend speeds (from blend_speed) are held at the top bound: the fastest trial
+        alone, all the blend can give."""
+        return np.asarray(np.asarray(blend) >= self.bounds[1] - 1e-9, dtype=np.bool_)
+
     def top_pull(self, blend: Array, command: Array, walked: Array) -> Array:
         """SpeedConfig.top_pull's gain for characters blended at ``blend`` (from blend_speed),
         commanded ``command`` and walking ``walked`` (all (len(chars),)): 0 below the top bound."""
         shortfall = np.where(np.isfinite(walked), (command - walked) / (0.1 * command), 0.0)
-        at_top = blend >= self.bounds[1] - 1e-9
-        return np.where(at_top, self.cfg.top_pull * np.clip(shortfall, 0.0, 1.0), 0.0)
+        return np.where(self.at_top(blend), self.cfg.top_pull * np.clip(shortfall, 0.0, 1.0), 0.0)

@@ -102,7 +102,10 @@ class SpeedConfig:
     # (speed, track and own warps) is rescaled by (data's step length there / DYN's) ** pace,
     # within 0.5-2, before the warp's rate; 0 is off. A speed-commanded character at the top of
     # the governor's range that the rate cannot bring up to its command is not slowed by it
-    # (speed before pace). bench_speed.py --also pace=1 measures it
+    # (speed before pace). bench_speed.py --also pace=1 and bench_steering.py --pace 1 measure
+    # it: on subject 07 a better gait (held trials' stride and cadence within 15% for 41.7% of
+    # pairs against 16.7%) for less steering (own-gait slope 0.72 against 0.88, diagonal mass
+    # 0.21 against 0.36), hence off
     pace: float = 0.0
 
     def __post_init__(self) -> None:

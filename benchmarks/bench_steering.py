@@ -27,7 +27,8 @@ control, the gait time-warped by up to 1 +- W towards the speed of the gait last
 trial's or the released target's: the own-gait rows' ``--default own``, the released rows, the
 transitions' default control after the target and the stabilization).
 ``--pace P`` synthesizes with SpeedConfig.pace = P (beyond the paper: every warped step rescaled
-towards the training trials' latent step length there, control/pace.py).
+towards the training trials' latent step length there, control/pace.py); ``--cadence G`` with
+SpeedConfig.cadence = G (the cadence governor's gain, control/cadence.py).
 ``--quick`` shortens everything (a smoke run: 1,200 frames, a subset of pairs, fewer samples).
 ``--unseen FILE`` (with RUN fitted with ``fit --exclude`` that trial): control by the file, held
 from frame 300 for --hold frames from every trial: its speed against the file's, and the MMD
@@ -183,6 +184,12 @@ def main() -> None:
         default=SpeedConfig.pace,
         help="beyond the paper: SpeedConfig.pace (the data's pace)",
     )
+    ap.add_argument(
+        "--cadence",
+        type=float,
+        default=SpeedConfig.cadence,
+        help="beyond the paper: SpeedConfig.cadence (the cadence governor's gain, 1/s)",
+    )
     ap.add_argument("--stall-pull", type=float, default=SpeedConfig.stall_pull, help="SpeedConfig's")
     args = ap.parse_args()
     speed = SpeedConfig(
@@ -191,6 +198,7 @@ def main() -> None:
         warp_window=args.warp_window,
         stall_pull=args.stall_pull,
         pace=args.pace,
+        cadence=args.cadence,
     )
     frames = 1200 if args.quick else args.frames
     first = load_trained(args.run, args.variants[0], recipe=args.recipes[0])
@@ -233,6 +241,7 @@ def main() -> None:
         gain += f", track warp {args.track_warp:g}" if args.track_warp else ""
         gain += f", own warp {args.own_warp:g}" if args.own_warp else ""
         gain += f", pace {args.pace:g}" if args.pace else ""
+        gain += f", cadence gain {args.cadence:g}" if args.cadence else ""
         print(f"\n== {variant}, recipe {recipe}, track rule {rule}{gain} ({len(trained.log)} epochs)")
         if "own" not in args.skip:
             for default in ("own", "hold"):

@@ -4,7 +4,7 @@ hold, and do walk <-> run speed changes work?
     python benchmarks/bench_turning.py RUN [--recipe tracking] [--variant full] [--seconds 60]
         [--speeds 1.0 1.6 2.2] [--lead 0.3] [--engage 10] [--sharp 60] [--pull P] [--veer-pull P] [--ahead 1]
         [--figures DIR]
-        [--skip-held] [--top-pull P]
+        [--skip-held] [--top-pull P] [--cadence G]
 
 RUN holds a fitted manifold of subject 16 (or any data with turning trials) and a trained DYN.
 Printed (aims of the issue "Beyond straight walking" in brackets):
@@ -73,6 +73,7 @@ def main() -> None:
     ap.add_argument("--top-pull", type=float, default=SpeedConfig.top_pull)
     ap.add_argument("--warp", type=float, default=SpeedConfig.warp, help="SpeedConfig.warp")
     ap.add_argument("--track-warp", type=float, default=SpeedConfig.track_warp, help="SpeedConfig.track_warp")
+    ap.add_argument("--cadence", type=float, default=SpeedConfig.cadence, help="SpeedConfig.cadence")
     args = ap.parse_args()
     torch.set_num_threads(1)
     ctx = SynthesisContext.for_trained(load_trained(args.run, args.variant, recipe=args.recipe))
@@ -87,7 +88,10 @@ def main() -> None:
         band=args.band,
     )
     config = SynthesisConfig(
-        heading=heading, speed=SpeedConfig(top_pull=args.top_pull, warp=args.warp, track_warp=args.track_warp)
+        heading=heading,
+        speed=SpeedConfig(
+            top_pull=args.top_pull, warp=args.warp, track_warp=args.track_warp, cadence=args.cadence
+        ),
     )
     print(f"run {args.run} ({args.variant}, {args.recipe}); {heading}; {config.speed}")
 

@@ -441,6 +441,14 @@ def synthesize(
             "that the legs swing at the data's cadence.",
         ),
     ] = SpeedConfig.pace,
+    cadence: Annotated[
+        float,
+        typer.Option(
+            help="Beyond the paper: the gain (1/s) of a governor that rescales each warped step so that "
+            "the gait phase goes round at the training trials' stride rate at the speed walked "
+            "(0: off).",
+        ),
+    ] = SpeedConfig.cadence,
     foot_lock: Annotated[
         bool,
         typer.Option(
@@ -463,7 +471,12 @@ def synthesize(
         default=default,
         track_gain=track_gain,
         speed=SpeedConfig(
-            extrapolate=extrapolate, warp=warp, track_warp=track_warp, own_warp=own_warp, pace=pace
+            extrapolate=extrapolate,
+            warp=warp,
+            track_warp=track_warp,
+            own_warp=own_warp,
+            pace=pace,
+            cadence=cadence,
         ),
     )
     if reset_every is not None:

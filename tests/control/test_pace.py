@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from control_spies import pull_gains
 
 from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.driver import Driver, SpeedCommand, TrackCommand
@@ -144,15 +145,7 @@ def test_a_speed_command_short_at_the_top_is_not_slowed_by_the_pace(
     monkeypatch.setattr(driver._pace, "at", lambda x: np.full(len(x), 1e-6))
     driver.command(0, SpeedCommand(SpeedTarget.hold(speeds[-1] * 1.5), "speed"))
     driver.command(1, SpeedCommand(SpeedTarget.hold((speeds[0] + speeds[-1]) / 2), "speed"))
-    seen: list[torch.Tensor] = []
-    inner = driver.controller.step
-
-    def spy(target: object = None, mask: object = None, pull: object = None) -> object:
-        assert pull is not None
-        seen.append(pull[1].clone())  # type: ignore[index]
-        return inner(target, mask, pull)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(driver.controller, "step", spy)
+    seen = pull_gains(driver, monkeypatch)
     for _ in range(40):
         driver.step()
     assert driver.blend_speed[0] == pytest.approx(driver.governor.bounds[1])

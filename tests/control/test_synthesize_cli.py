@@ -143,6 +143,10 @@ def test_synthesize_under_a_speed_ramp_records_the_command(trained_run: Path, tm
             r"own warp \(--own-warp\) must be in \[0, 0\.5\), got -0\.1",
         ),
         (["--start", "07_04@0.1", "--pace", "2"], r"speed pace \(--pace\) must be in \[0, 1\], got 2"),
+        (
+            ["--start", "07_04@0.1", "--cadence", "-1"],
+            r"cadence gain \(--cadence\) must be in \[0, 100\] 1/s, got -1",
+        ),
     ],
 )
 def test_bad_requests_are_one_line_errors(

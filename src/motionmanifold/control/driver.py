@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 from ..errors import MotionManifoldError
 from ..features.pose import FORWARD, LATERAL, YAW_RATE
+from .cadence import PhaseMeter, StrideRates, cadence_update
 from .context import SynthesisContext
 from .controller import ControlContext, Controller, Frame
 from .heading import HeadingConfig, HeadingTarget, steer, wrap, wrapped_degrees
@@ -49,6 +50,11 @@ from .styles import STOP, STRAIGHT, TURN, VEER, nearest_in_speed, of_kind
 
 Array = NDArray[np.float64]
 ROOT_MOTION = (FORWARD, LATERAL, YAW_RATE)  # the pose columns that move the root
+# a warped character further than this from the speed its warp aims at (m/s, its walked speed:
+# the command, the followed trial's) is on its way to a new gait: the cadence governor leaves it
+# DYN's pace (a slowed cycle reaches the new gait's place on the manifold later), and its factor
+# starts afresh on arrival
+CADENCE_SETTLED = 0.1
 # a character whose state moved less than this share of what the training trials' moves in
 # SPAN seconds (median) stands frozen, or jitters on the spot: it does not walk a gait
 FROZEN, SPAN = 0.25, 0.25
@@ -89,6 +95,21 @@ Command = TrackCommand | PointCommand | SpeedCommand | HeadingCommand | StopComm
 
 
 class Driver:
+    # per-character state arrays (B,) that take and extend carry as they are
+    _PER_CHARACTER = (
+        "heading",
+        "yaw_rate",
+        "goal",
+        "turning",
+        "_cruise",
+        "_turn_row",
+        "_stall",
+        "kept_speed",
+        "own_step",
+        "cadence_log",
+        "_warped",
+    )
+
     def __init__(
         self,
         ctx: SynthesisContext,
@@ -146,6 +167,22 @@ class Driver:
         # character's last step (NaN: not known yet), what a warped step is rescaled by
         self._pace = DataPace(ctx.latent.X, ctx.latent.frames.bounds) if self.speed.pace > 0 else None
         self.own_step = np.full(B, np.nan)
+        # SpeedConfig.cadence: each character's stride rate, the trials' rate at each speed, and
+        # the log of the factor its warped step is rescaled by (0: DYN's step)
+        self._meter: PhaseMeter | None = None
+        self._strides: StrideRates | None = None
+        self.cadence_log = np.zeros(B)
+        self._warped = np.zeros(B, dtype=bool)  # warped at this step (what the governor updates)
+        if self.speed.cadence > 0:
+            X = ctx.latent.X
+            self._meter = PhaseMeter(
+                X,
+                ctx.phases.phase[: len(X)],
+                history[:, -1].double().cpu().numpy(),
+                max(2, round(self.speed.cadence_window * fps)),
+            )
+            sm = ctx.speeds
+            self._strides = StrideRates(sm.speeds, [ctx.phases.periods[t] for t in sm.tracks])
         self.heading_cfg = HeadingConfig() if heading is None else heading
         self._yaw = (float(stats.mean[YAW_RATE]), float(stats.std[YAW_RATE]))
         self.heading = np.zeros(B) if headings is None else np.asarray(headings, dtype=np.float64).copy()
@@ -199,9 +236,9 @@ class Driver:
         out._held = [self._held[i] for i in idx]
         out._since, out._rows = self._since[idx].copy(), self._rows[idx].copy()
         out._track_before, out.blend_speed = self._track_before[idx].copy(), self.blend_speed[idx].copy()
-        out.heading, out.yaw_rate = self.heading[idx].copy(), self.yaw_rate[idx].copy()
-        for name in ("goal", "turning", "_cruise", "_turn_row", "_stall", "kept_speed", "own_step"):
+        for name in self._PER_CHARACTER:
             setattr(out, name, getattr(self, name)[idx].copy())
+        out._meter = None if self._meter is None else self._meter.take(idx)
         where = {int(b): i for i, b in enumerate(idx)}
         out._points = {where[b]: pk for b, pk in self._points.items() if b in where}
         out.walked, out.net_walked = self.walked.take(idx), self.net_walked.take(idx)
@@ -226,24 +263,15 @@ class Driver:
         self._rows = np.concatenate([self._rows, other._rows])
         self._track_before = np.concatenate([self._track_before, other._track_before])
         self.blend_speed = np.concatenate([self.blend_speed, other.blend_speed])
-        kept = (
-            "heading",
-            "yaw_rate",
-            "goal",
-            "turning",
-            "_cruise",
-            "_turn_row",
-            "_stall",
-            "kept_speed",
-            "own_step",
-        )
-        for name in kept:
+        for name in self._PER_CHARACTER:
             setattr(self, name, np.concatenate([getattr(self, name), getattr(other, name)]))
         self._points.update({B + b: pk for b, pk in other._points.items()})
         self.walked.extend(other.walked)
         self.net_walked.extend(other.net_walked)
         self.rate = np.concatenate([self.rate, other.rate])
         self.span.extend(other.span)
+        if self._meter is not None and other._meter is not None:
+            self._meter.extend(other._meter)
 
     def walked_speed(self) -> Array:
         """Each character's forward speed over the trailing window (m/s, SpeedConfig.window)."""
@@ -453,8 +481,14 @@ class Driver:
                 if speed_pull:
                     gains[c], goals[c] = speed_gains, next_states
                     warped = rate != 1.0  # the others keep their speed pull (or none)
-                    top = None if self._pace is None else self._short_at_top(c[warped], rate[warped])
-                    self._warp_pull(x, c[warped], rate[warped], gains, goals, top)
+                    slowing = self._pace is not None or self._meter is not None
+                    top = self._short_at_top(c[warped], rate[warped]) if slowing else None
+                    aim = (
+                        np.asarray([self.commanded_speed(int(b)) for b in c[warped]], dtype=np.float64)
+                        if self._meter is not None
+                        else None
+                    )
+                    self._warp_pull(x, c[warped], rate[warped], gains, goals, top, aim)
                 self.rate[c] = rate
             target = ControlContext(states, projected)
             if track_pull:
@@ -494,6 +528,8 @@ class Driver:
             self.own_step = predicted_steps(before, after, goals_, gains_, self.own_step)
         if max(self.speed.warp, self.speed.track_warp, self.speed.stall_pull, self.speed.own_warp) > 0:
             self.span.observe(after)
+        if self._meter is not None:
+            self._govern_cadence(after)
         if standing:
             frame = self._stand(frame, standing)
         self.net_walked.observe(self._forward_speed(frame.pose))
@@ -503,6 +539,20 @@ class Driver:
         self._since += 1
         self._track_before = track
         return frame
+
+    def _govern_cadence(self, after: Array) -> None:
+        """SpeedConfig.cadence: the stride rates after this step, and the integral law for the
+        characters warped at it, towards the trials' rate at the speed each walks."""
+        assert self._meter is not None and self._strides is not None
+        self._meter.observe(after)
+        chars = np.flatnonzero(self._warped)
+        if chars.size:
+            target = self._strides.at(self.walked.mean()[chars])
+            gain = self.speed.cadence / self.ctx.latent.frames.fps
+            self.cadence_log[chars] = cadence_update(
+                self.cadence_log[chars], target, self._meter.rate()[chars], gain
+            )
+        self._warped[:] = False
 
     def _stand(self, frame: Frame, standing: list[int]) -> Frame:
         """A standing character's root moves as its stop trial's last frame does (0.03-0.07 m/s in
@@ -529,7 +579,8 @@ class Driver:
         ``goals``)."""
         speeds = np.asarray([self._track_speed(int(t)) for t in track[chars]])  # NaN: a stop's, rate 1
         rate = np.where(walking, warp_rate(speeds, self.net_walked.mean()[chars], self.speed.track_warp), 1.0)
-        self._warp_pull(x, chars, rate, gains, goals)
+        # a frozen character (rate 1) or a stop's track has no gait speed to aim at: not governed
+        self._warp_pull(x, chars, rate, gains, goals, aim=np.where(walking, speeds, np.nan))
 
     def _warp_own(
         self, x: torch.Tensor, walking: NDArray[np.bool_], pull: tuple[torch.Tensor, torch.Tensor] | None
@@ -548,7 +599,10 @@ class Driver:
             goals, gains = x.clone(), np.zeros(self.batch)
         else:
             goals, gains = pull[0].clone(), pull[1].double().cpu().numpy().copy()
-        self._warp_pull(x, chars, rate, gains, goals)
+        # not the cadence governor: under default control DYN reads its own latest states, and a
+        # slowed history reads as a slower gait (on subject 07 the own-gait slope fell from 0.88
+        # to 0.72, 07_12's own gait from 1.86 to 1.59 m/s; bench_steering.py --cadence 1)
+        self._warp_pull(x, chars, rate, gains, goals, governed=False)
         return goals, torch.as_tensor(gains, device=self.ctx.device)
 
     def _warp_pull(
@@ -559,19 +613,37 @@ class Driver:
         gains: Array,
         goals: torch.Tensor,
         unslowed: NDArray[np.bool_] | None = None,
+        aim: Array | None = None,
+        governed: bool = True,
     ) -> None:
         """The warp of these characters as the controller's pull: x_t + rate (x_pred - x_t) is the
         pull to x_t by 1 - rate (into ``gains`` and ``goals``); their rates kept for _warp_root.
-        Under SpeedConfig.pace the step is also rescaled to the data's pace, x_t + rate f (x_pred -
-        x_t), where f is not below 1 for the ``unslowed`` (one per char); the root moves by the
-        rate alone."""
+        Under SpeedConfig.pace the step is also rescaled to the data's pace, and under
+        SpeedConfig.cadence by the cadence governor's factor, x_t + rate f (x_pred - x_t), where f
+        is not below 1 for the ``unslowed`` (one per char), nor the cadence factor for those
+        further than CADENCE_SETTLED from the speed their warp ``aim``s at (one per char, m/s;
+        NaN: no gait to aim at, the same), and only where ``governed``; the root moves by the rate
+        alone."""
         ct = torch.as_tensor(chars, device=self.ctx.device)
         f = np.ones(len(chars))
         if self._pace is not None and len(chars):
             ref = self._pace.at(x[ct].double().cpu().numpy())
             f = pace_factor(ref, self.own_step[chars], self.speed.pace)
-            if unslowed is not None:
-                f = np.where(unslowed, np.maximum(f, 1.0), f)
+        if unslowed is not None and self._pace is not None:
+            f = np.where(unslowed, np.maximum(f, 1.0), f)
+        if self._meter is not None and governed and len(chars):
+            c = np.exp(self.cadence_log[chars])
+            waits = np.zeros(len(chars), dtype=bool) if unslowed is None else unslowed.copy()
+            if aim is not None:
+                with np.errstate(invalid="ignore"):
+                    away = ~(np.abs(self.walked.mean()[chars] - aim) <= CADENCE_SETTLED)
+                # on its way to a new gait: DYN's own pace, and the governor starts afresh there
+                # (the factor of the gait it leaves is not that of the gait it goes to)
+                self.cadence_log[chars[away]] = 0.0
+                c = np.where(away, 1.0, c)
+                waits |= away
+            f = f * np.where(waits, np.maximum(c, 1.0), c)
+            self._warped[chars] = ~waits  # a waiting character's governor does not wind up
         gains[chars], goals[ct] = 1.0 - rate * f, x[ct].to(goals)
         self.rate[chars] = rate
 

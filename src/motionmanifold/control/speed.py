@@ -107,6 +107,15 @@ class SpeedConfig:
     # pairs against 16.7%) for less steering (own-gait slope 0.72 against 0.88, diagonal mass
     # 0.21 against 0.36), hence off
     pace: float = 0.0
+    # the data's cadence (control/cadence.py), beyond the paper: the integral gain (1/s) of a
+    # governor that rescales every warped character's latent step (speed, track and own warps)
+    # so that its gait phase goes round at the training trials' stride rate at the speed it
+    # walks: 0.5-2 times DYN's step, before the warp's rate; 0 is off. Not under default control,
+    # not on the way to a new gait, and, as with the pace, not for a speed command short at the
+    # top of the range. On subject 07 stride and cadence within 10% for 34 of 38 held speeds
+    # against 11 of 38 (bench_speed.py --also cadence=0; README, Benchmarks)
+    cadence: float = 1.0
+    cadence_window: float = 1.0  # seconds of gait phase the cadence governor's stride rate is over
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.gain) and self.gain >= 0):
@@ -123,6 +132,12 @@ class SpeedConfig:
             raise MotionManifoldError(f"speed stall pull must be in [0, 1], got {self.stall_pull}")
         if not (math.isfinite(self.pace) and 0.0 <= self.pace <= 1.0):
             raise MotionManifoldError(f"speed pace (--pace) must be in [0, 1], got {self.pace:g}")
+        if not (math.isfinite(self.cadence) and 0.0 <= self.cadence <= 100.0):
+            raise MotionManifoldError(
+                f"cadence gain (--cadence) must be in [0, 100] 1/s, got {self.cadence:g}"
+            )
+        if not (math.isfinite(self.cadence_window) and self.cadence_window > 0):
+            raise MotionManifoldError(f"cadence window must be > 0 s, got {self.cadence_window:g}")
         if not (math.isfinite(self.warp_window) and self.warp_window > 0):
             raise MotionManifoldError(f"speed warp window must be > 0 s, got {self.warp_window}")
         for what, flag, reach in (
@@ -264,6 +279,10 @@ class WalkedSpeed:
         """(B,) m/s; NaN before a character's first frame."""
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(self._count > 0, self._sum / np.maximum(self._count, 1), np.nan)
+
+    def full(self) -> NDArray[np.bool_]:
+        """(B,) whether each character's window holds ``length`` frames."""
+        return np.asarray(self._count >= self.length, dtype=np.bool_)
 
     def take(self, index: NDArray[np.int64]) -> WalkedSpeed:
         """The windows of these characters (copied)."""

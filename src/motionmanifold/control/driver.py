@@ -481,13 +481,11 @@ class Driver:
                 if speed_pull:
                     gains[c], goals[c] = speed_gains, next_states
                     warped = rate != 1.0  # the others keep their speed pull (or none)
-                    slowing = self._pace is not None or self._meter is not None
-                    top = self._short_at_top(c[warped], rate[warped]) if slowing else None
-                    aim = (
-                        np.asarray([self.commanded_speed(int(b)) for b in c[warped]], dtype=np.float64)
-                        if self._meter is not None
-                        else None
-                    )
+                    top = aim = None
+                    if self._pace is not None or self._meter is not None:
+                        # their commands, read once: what the top rule and the cadence aim at
+                        aim = np.asarray([self.commanded_speed(int(b)) for b in c[warped]], dtype=np.float64)
+                        top = self._short_at_top(c[warped], rate[warped], aim)
                     self._warp_pull(x, c[warped], rate[warped], gains, goals, top, aim)
                 self.rate[c] = rate
             target = ControlContext(states, projected)
@@ -647,11 +645,11 @@ class Driver:
         gains[chars], goals[ct] = 1.0 - rate * f, x[ct].to(goals)
         self.rate[chars] = rate
 
-    def _short_at_top(self, chars: NDArray[np.int64], rate: Array) -> NDArray[np.bool_]:
-        """Which of these speed-commanded characters (warped at ``rate``) are blended at the top
-        of the governor's range and still short of their command at that rate: the pace must not
-        slow them (they walk as fast as the trials let them)."""
-        command = np.asarray([self.commanded_speed(int(b)) for b in chars], dtype=np.float64)
+    def _short_at_top(self, chars: NDArray[np.int64], rate: Array, command: Array) -> NDArray[np.bool_]:
+        """Which of these speed-commanded characters (warped at ``rate``, commanded ``command``
+        m/s) are blended at the top of the governor's range and still short of their command at
+        that rate: neither the pace nor the cadence may slow them (they walk as fast as the
+        trials let them)."""
         at_top = self.governor.at_top(self.blend_speed[chars])
         with np.errstate(invalid="ignore"):
             return np.asarray(at_top & (self.net_walked.mean()[chars] * rate < command), dtype=np.bool_)

@@ -110,7 +110,8 @@ def held_summary(
         f"{finite_median([r.cadence_error for r in rows]):.1%}; NaN: no periodic leg swing)",
         f"  foot skating {skate.mean():.3f} (max {skate.max():.3f}; real trials {min(real_skate):.3f}-"
         f"{max(real_skate):.3f}), with the feet locked (synthesize --foot-lock) {locked.mean():.3f} "
-        f"(max {locked.max():.3f}); jerk {np.nanmean(jerk):.0f} m/s^3 (real "
+        f"(max {locked.max():.3f}, within the real trials' most {int(np.sum(locked <= max(real_skate)))}/"
+        f"{len(locked)}); jerk {np.nanmean(jerk):.0f} m/s^3 (real "
         f"{min(real_jerk):.0f}-{max(real_jerk):.0f}); off-manifold frames "
         f"{sum(r.off_manifold for r in rows)}; all finite {all(r.finite for r in rows)}",
         f"  within-step speed modulation (0.1-s speed SD / mean) median "
@@ -232,8 +233,8 @@ def main() -> None:
                 print(
                     f"    {r.start:<11} {r.command:4.2f} m/s -> {r.tail_speed:5.3f} ({r.error:+.3f}) "
                     f"settle {settle}  stride {r.gait.stride:4.2f} m ({r.stride_error:5.1%})  cadence "
-                    f"{r.gait.cadence:5.1f}/min ({r.cadence_error:5.1%})  skating {r.gait.skating:.3f}  "
-                    f"modulation {r.modulation:.3f}  "
+                    f"{r.gait.cadence:5.1f}/min ({r.cadence_error:5.1%})  skating {r.gait.skating:.3f} "
+                    f"(locked {r.skating_locked:.3f})  modulation {r.modulation:.3f}  "
                     f"off {r.off_manifold}"
                 )
         for r in ramps(frames, synth, starts, [(1.0, 1.8), (1.8, 1.0)], length):

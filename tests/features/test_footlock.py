@@ -133,3 +133,38 @@ def test_foot_lock_needs_legs_and_checks_its_thresholds() -> None:
     assert foot_lock(m) is m  # no CMU feet: nothing to lock
     with pytest.raises(MotionManifoldError, match="thresholds"):
         FootLockConfig(height=0.0)
+
+
+def test_a_lock_holds_through_a_brief_spike_of_speed(dataset60: MocapDataset) -> None:
+    """A standing foot whose pose jumps once (its leg swings 0.1 rad about the hip in one frame,
+    some 8 cm at the ankle, about 5 m/s) stays where it stood; let go at the spike (hold = 0), it is
+    locked again where the jump put it."""
+    real = dataset60["07_01"]
+    chain = leg_chains(real)[0]
+    pos = real.joint_positions()
+    height = pos[:, chain.ankle, 1] - np.quantile(pos[:, chain.ankle, 1], 0.1)
+    speed = np.linalg.norm(np.diff(pos[:, chain.ankle, ::2], axis=0), axis=-1) * real.fps
+    # the middle of the first stance of 24 frames or more: the heel down and still
+    still = np.r_[(height[1:] < 0.02) & (speed < 0.3), False]
+    runs = np.flatnonzero(np.diff(np.r_[0, still.astype(int)]) == 1)
+    start = next(int(s) for s in runs if still[s : s + 24].all())
+    k = start + 12
+    _, world = forward_kinematics(
+        real.skeleton.parents, real.skeleton.offsets, real.rotations, real.root_positions
+    )
+    parent = world[k:, real.skeleton.parents[chain.hip]]
+    swing = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(0.1), -np.sin(0.1)], [0.0, np.sin(0.1), np.cos(0.1)]])
+    rotations = real.rotations.copy()  # from frame k on, the thigh turned about the world's x axis
+    rotations[k:, chain.hip] = np.swapaxes(parent, 1, 2) @ swing @ parent @ real.rotations[k:, chain.hip]
+    jumped = replace(real, rotations=rotations)
+    moved = jumped.joint_positions()[k, chain.ankle, ::2] - pos[k, chain.ankle, ::2]
+    assert 0.06 < np.linalg.norm(moved) < 0.1
+
+    def drift(cfg: FootLockConfig) -> float:
+        p = foot_lock(jumped, cfg).joint_positions()[:, chain.ankle, ::2]
+        return float(np.linalg.norm(p[k + 6] - p[k - 1]))
+
+    assert drift(FootLockConfig()) < 0.01  # m: held where it stood
+    assert drift(FootLockConfig(hold=0.0)) > 0.05  # re-locked where the jump put it
+    with pytest.raises(MotionManifoldError, match="thresholds"):
+        FootLockConfig(hold=-0.1)

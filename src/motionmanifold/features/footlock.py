@@ -23,8 +23,11 @@ Per foot (its ankle and toe, ``contacts.CMU_FEET``), frame by frame:
 2. Lock: at the first contact frame the joint's ground position (x, z) is kept; while contact lasts
    the ankle's IK target is that point (for a toe lock: the point less the toe's current offset
    from the ankle), at the ankle's own height. A heel lock that turns into a toe lock (heel-off)
-   starts the toe's point where the locked toe is, so the foot does not jump. A lock that the leg
-   would have to stretch more than ``max_shift`` to keep is let go.
+   starts the toe's point where the locked toe is, so the foot does not jump. A locked joint that
+   stays within ``height`` but moves faster than a stance for up to ``hold`` seconds keeps its lock
+   (a synthesized stance foot's speed spikes for one to three frames; let go there, it was locked
+   again where it had slid to). A lock that the leg would have to stretch more than ``max_shift``
+   to keep is let go.
 3. Release: after a lock ends, the ankle's correction fades out linearly over ``blend`` seconds.
 4. IK: the knee bends so the hip-ankle distance is the hip-target distance (clamped to what the
    thigh and shin reach), then the leg swings about the hip onto the target; the foot keeps its
@@ -56,6 +59,10 @@ class FootLockConfig:
     speed: float = 1.5
     speed_ratio: float = 1.5
     blend: float = 0.15  # s over which a released foot's correction fades out
+    # s a locked joint may move faster than the swing speed while it stays within ``height``
+    # before its lock is let go: a synthesized stance foot's speed spikes for 1-3 frames, and
+    # letting go there re-locked it where it had slid to
+    hold: float = 0.05
     max_shift: float = 0.25  # m the ankle may be moved from its pose; beyond it the lock is let go
     stance_quantile: float = 0.1
     plane_band: float = 0.03  # m, as in ContactConfig
@@ -66,6 +73,7 @@ class FootLockConfig:
             and self.speed > 0
             and self.speed_ratio >= 0
             and self.blend >= 0
+            and self.hold >= 0
             and self.max_shift > 0
         ):
             raise MotionManifoldError(f"foot lock thresholds must be positive, got {self}")
@@ -169,15 +177,25 @@ def foot_lock(
     vel = horizontal_speed(pos, motion.fps)
     swing = np.maximum(config.speed, config.speed_ratio * horizontal_speed(motion.root_positions, motion.fps))
     fade = max(1, round(config.blend * motion.fps))
+    hold = round(config.hold * motion.fps)
     rotations = motion.rotations.copy()
     for c in chains:
         lock: Array | None = None  # the locked joint's ground point (x, z)
         on_toe = False
         shift = np.zeros(3)  # the ankle's correction at the last locked frame
         since = fade  # frames since the last lock ended
+        fast = 0  # frames the locked joint has been low but faster than a stance
         for t in range(motion.n_frames):
-            heel = height[t, c.ankle] - level[c.ankle] < config.height and vel[t, c.ankle] < swing[t]
-            toe = height[t, c.toe] - level[c.toe] < config.height and vel[t, c.toe] < swing[t]
+            heel_low = height[t, c.ankle] - level[c.ankle] < config.height
+            toe_low = height[t, c.toe] - level[c.toe] < config.height
+            heel = heel_low and vel[t, c.ankle] < swing[t]
+            toe = toe_low and vel[t, c.toe] < swing[t]
+            if heel or toe:
+                fast = 0
+            elif lock is not None and (toe_low if on_toe else heel_low) and fast < hold:
+                # a brief spike of speed in a stance: the lock holds, on the joint it holds
+                fast += 1
+                heel, toe = not on_toe, on_toe
             ankle, toe_pos = pos[t, c.ankle], pos[t, c.toe]
             # what the ankle is moved by now, unless a lock says otherwise: fading after a release
             residual = shift * max(0.0, 1.0 - since / fade) if lock is None else shift

@@ -255,6 +255,13 @@ def fit(
             help="Weight of the scale-free smoothness prior on the latent paths (0: the paper's plain GPLVM)."
         ),
     ] = None,
+    acceleration: Annotated[
+        float,
+        typer.Option(
+            help="Beyond the paper: weight of the scale-free prior on the latent paths' second "
+            "differences (0: off)."
+        ),
+    ] = 0.0,
     dims: Annotated[tuple[int, int], typer.Option(help="Latent dims to plot (0-based).")] = (0, 1),
     exclude: Annotated[
         list[str] | None,
@@ -277,6 +284,7 @@ def fit(
         seed=seed,
         device=device,
         back_constraint_basis=back_constraint,
+        temporal_acceleration=acceleration,
     )
     if smoothness is not None:
         cfg = dataclasses.replace(cfg, temporal_smoothness=smoothness)

@@ -70,6 +70,8 @@ def test_fit_bad_options(slice_dir: Path, tmp_path: Path) -> None:
     if not torch.cuda.is_available():
         r = fit(str(slice_dir), "-o", str(tmp_path / "r"), "--device", "cuda")
         assert r.returncode == 2 and "CUDA" in r.stderr
+    r = fit(str(slice_dir), "-o", str(tmp_path / "r"), "--acceleration", "-1")
+    assert r.returncode == 2 and "--acceleration must be >= 0" in r.stderr and "Traceback" not in r.stderr
     r = fit(str(slice_dir), "-o", str(tmp_path / "r"), "--dims", "0", "5")
     assert r.returncode == 2 and "dims" in r.stderr
     r = fit(str(slice_dir), "-o", str(tmp_path / "r"), "--exclude", "07_99")
@@ -87,6 +89,14 @@ def test_fit_leaves_out_excluded_trials(slice_dir: Path, tmp_path: Path) -> None
     assert m.frames.names == ("07_04",) and m.X.shape == (225, 3)
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["options"]["exclude"] == ["07_12"] and set(cfg["data_hashes"]) == {"07.asf", "07_04.amc"}
+
+
+def test_fit_records_the_acceleration_prior(slice_dir: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    r = fit(str(slice_dir), "-o", str(run), "--iters", "2", "--acceleration", "50")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((run / "config.json").read_text())["gplvm"]["temporal_acceleration"] == 50.0
+    assert load_manifold(run / "manifold.npz").model.config.temporal_acceleration == 50.0
 
 
 def test_large_data_gets_a_sparse_model_unless_told(

@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -211,6 +212,41 @@ def test_temporal_prior_gradient_and_scale_freedom() -> None:
     torch.testing.assert_close(grad, Xg.grad)
     # shrinking the latent space does not lower it
     assert temporal_prior(0.1 * X, links, 3.0)[0] == pytest.approx(value)
+
+
+def test_acceleration_prior_counts_second_differences_within_trials() -> None:
+    from motionmanifold.manifold.gplvm import acceleration_prior
+
+    X = torch.randn(7, 2, dtype=D64)
+    links = torch.tensor([1.0, 1.0, 1.0, 0.0, 1.0, 1.0], dtype=D64)  # trials: rows 0-3 and 4-6
+    value = float(acceleration_prior(X, links, 3.0))
+    # by an independent loop: the frames with both neighbours in their trial are 1, 2 and 5
+    A = sum(float(((X[t + 1] - 2 * X[t] + X[t - 1]) ** 2).sum()) for t in (1, 2, 5))
+    V = float(((X - X.mean(0)) ** 2).sum())
+    assert value == pytest.approx(1.5 * 7 * A / V)
+    assert float(acceleration_prior(0.1 * X, links, 3.0)) == pytest.approx(value)  # scale-free
+    # a path that moves at constant velocity within each trial costs nothing, whatever the jump
+    line = torch.cat([torch.arange(4.0)[:, None] * torch.tensor([[1.0, 2.0]]), 10 + torch.zeros(3, 2)])
+    assert float(acceleration_prior(line.to(D64), links, 3.0)) == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("inducing", [None, 30])
+def test_acceleration_prior_smooths_the_fitted_paths(inducing: int | None) -> None:
+    """Noisy poses give MAP latents that zig-zag frame to frame; the prior straightens them (in
+    the exact model's analytic gradient and in the sparse model's autograd alike)."""
+
+    def zigzag(fit_X: np.ndarray) -> float:
+        v = np.diff(fit_X, axis=0)
+        return float(
+            np.median(np.linalg.norm(np.diff(v, axis=0), axis=1)) / np.median(np.linalg.norm(v, axis=1))
+        )
+
+    Y = toy(120, 6, seed=3)
+    cfg = GPLVMConfig(latent_dim=2, max_iters=60, warm_start_stride=1, inducing=inducing)
+    plain = fit_gplvm(Y, cfg)
+    smooth = fit_gplvm(Y, replace(cfg, temporal_acceleration=1e5))
+    assert zigzag(smooth.X) < 0.5 * zigzag(plain.X)
+    assert np.isfinite(smooth.objective)
 
 
 @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])

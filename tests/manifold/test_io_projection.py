@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,7 @@ import torch
 
 from motionmanifold.errors import MotionManifoldError
 from motionmanifold.features.frames import PoseFrames
+from motionmanifold.manifold import io as io_module
 from motionmanifold.manifold.gplvm import GPLVMConfig, fit_gplvm
 from motionmanifold.manifold.io import Manifold, load_manifold, save_manifold
 from motionmanifold.manifold.projection import project
@@ -65,6 +67,35 @@ def test_load_refuses_foreign_or_corrupt_files(small: Manifold, tmp_path: Path) 
     np.savez(tmp_path / "tampered.npz", **arrays)
     with pytest.raises(MotionManifoldError, match="hash"):
         load_manifold(tmp_path / "tampered.npz")
+
+
+def test_a_file_from_before_the_acceleration_prior_reads_as_fitted_without_it(
+    small: Manifold, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = tmp_path / "m.npz"
+    save_manifold(
+        Manifold(
+            replace(small.model, config=replace(small.model.config, temporal_acceleration=5.0)), small.frames
+        ),
+        path,
+    )
+    assert load_manifold(path).model.config.temporal_acceleration == 5.0
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(str(arrays["meta_json"]))
+    del meta["config"]["temporal_acceleration"]
+    arrays["meta_json"] = np.array(json.dumps(meta))
+    np.savez(tmp_path / "older.npz", **arrays)
+    # read as 0 (fitted without it), not as whatever the default of the day is
+    seen: list[dict[str, object]] = []
+
+    def spy(**kwargs: object) -> GPLVMConfig:
+        seen.append(kwargs)
+        return GPLVMConfig(**kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(io_module, "GPLVMConfig", spy)
+    assert load_manifold(tmp_path / "older.npz").model.config.temporal_acceleration == 0.0
+    assert seen and seen[-1]["temporal_acceleration"] == 0.0
 
 
 def test_projection_recovers_training_latents(small: Manifold) -> None:

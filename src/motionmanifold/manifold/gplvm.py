@@ -53,6 +53,8 @@ class GPLVMConfig:
     # plain GPLVM). Beyond the paper: without it MAP latent paths jump (95th-percentile step 8x the
     # median) and default-control synthesis froze (benchmarks/bench_dynamics_options.py)
     temporal_smoothness: float = 1000.0
+    # scale-free prior on the latent paths' second differences (see acceleration_prior; 0 = off)
+    temporal_acceleration: float = 0.0
     # kernel back-constraint X = K(Y, Y_basis) A: similar poses get nearby latents (0 = off)
     back_constraint_basis: int = 0
     back_constraint_scale: float = 1.0  # times the median distance between basis poses
@@ -67,6 +69,8 @@ class GPLVMConfig:
             raise MotionManifoldError(f"max_iters must be >= 0, got {self.max_iters}")
         if self.inducing is not None and self.inducing < 2:
             raise MotionManifoldError(f"--inducing must be at least 2, got {self.inducing}")
+        if not self.temporal_acceleration >= 0:
+            raise MotionManifoldError(f"--acceleration must be >= 0, got {self.temporal_acceleration}")
         if self.back_constraint_basis < 0:
             raise MotionManifoldError(f"--back-constraint must be >= 0, got {self.back_constraint_basis}")
         if self.init not in ("pca", "random"):
@@ -259,6 +263,17 @@ def temporal_prior(X: torch.Tensor, links: torch.Tensor, weight: float) -> tuple
     return float(c * ratio), grad
 
 
+def acceleration_prior(X: torch.Tensor, links: torch.Tensor, weight: float) -> torch.Tensor:
+    """Scale-free prior on the latent paths' second differences: w/2 N A / V, with A = sum
+    ||x_{t+1} - 2 x_t + x_{t-1}||^2 over the frames whose both neighbours are of the same trial and
+    V as in :func:`temporal_prior`; a torch expression, for autograd."""
+    both = links[1:] * links[:-1]
+    acc = (X[2:] - 2.0 * X[1:-1] + X[:-2]) * both[:, None]
+    centred = X - X.mean(dim=0)
+    V = (centred * centred).sum().clamp_min(MIN_LATENT_SPREAD)
+    return 0.5 * weight * X.shape[0] * ((acc * acc).sum() / V)
+
+
 def temporal_prior_value(X: torch.Tensor, links: torch.Tensor, weight: float) -> torch.Tensor:
     """:func:`temporal_prior`'s value as a torch expression, for autograd (the sparse model)."""
     diff = (X[1:] - X[:-1]) * links[:, None]
@@ -353,6 +368,7 @@ def fit_gplvm(
         _links(np.arange(n), bounds_list, device),
         cfg.temporal_smoothness,
         basis,
+        cfg.temporal_acceleration,
     )
     seconds = time.perf_counter() - start
     th = torch.as_tensor(theta, dtype=DTYPE, device=device)
@@ -427,6 +443,7 @@ def _optimize(
     links: torch.Tensor,
     smoothness: float,
     basis: torch.Tensor | None = None,
+    acceleration: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None, NDArray[np.float64], float, float]:
     """L-BFGS-B over [latents, Z, log params]; returns X, Z, params, final objective, largest jitter.
 
@@ -459,6 +476,11 @@ def _optimize(
             if smoothness > 0:
                 pv, pg = temporal_prior(X, links, smoothness)
                 value, dX = value + pv, dX + pg
+            if acceleration > 0:
+                Xa = X.detach().requires_grad_(True)
+                av = acceleration_prior(Xa, links, acceleration)
+                (ag,) = torch.autograd.grad(av, Xa)
+                value, dX = value + float(av.detach()), dX + ag
             dlat = dX if basis is None else basis.T @ dX
             grad = torch.cat([dlat.reshape(-1), dth])
         else:
@@ -477,6 +499,8 @@ def _optimize(
                 return math.inf, np.zeros_like(v)
             if smoothness > 0:
                 obj = obj + temporal_prior_value(X, links, smoothness)
+            if acceleration > 0:
+                obj = obj + acceleration_prior(X, links, acceleration)
             (grad,) = torch.autograd.grad(obj, t)
             value = float(obj.detach())
         if not math.isfinite(value):

@@ -102,6 +102,9 @@ def load_manifold(path: str | Path, device: str = "cpu") -> Manifold:
     cfg_dict = dict(meta["config"])
     cfg_dict["jitter"] = JitterSettings(**cfg_dict["jitter"])
     cfg_dict["device"] = device
+    # a manifold fitted before the acceleration prior existed was fitted without it (not with
+    # whatever today's default is)
+    cfg_dict.setdefault("temporal_acceleration", 0.0)
     config = GPLVMConfig(**cfg_dict)
     dev = torch.device(device)
     params = RBFParams(

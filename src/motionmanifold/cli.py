@@ -256,12 +256,12 @@ def fit(
         ),
     ] = None,
     acceleration: Annotated[
-        float,
+        float | None,
         typer.Option(
             help="Beyond the paper: weight of the scale-free prior on the latent paths' second "
-            "differences (0: off)."
+            "differences (0: off, the default)."
         ),
-    ] = 0.0,
+    ] = None,
     dims: Annotated[tuple[int, int], typer.Option(help="Latent dims to plot (0-based).")] = (0, 1),
     exclude: Annotated[
         list[str] | None,
@@ -284,10 +284,11 @@ def fit(
         seed=seed,
         device=device,
         back_constraint_basis=back_constraint,
-        temporal_acceleration=acceleration,
     )
     if smoothness is not None:
         cfg = dataclasses.replace(cfg, temporal_smoothness=smoothness)
+    if acceleration is not None:
+        cfg = dataclasses.replace(cfg, temporal_acceleration=acceleration)
     opts = FitOptions(
         out=output,
         data=_data_dir(data, data_opt),

@@ -2,7 +2,7 @@
 
     python benchmarks/bench_speed.py RUN [--recipe tracking] [--variant full] [--frames 1500]
         [--commands 0.95 1.0 ...] [--starts 07_04@0.3 07_12@0.3] [--gain 0.8] [--window 1] [--open-loop]
-        [--align nearest|phase] [--blend states|projections] [--pull P] [--warp W] [--also-warp W ...]
+        [--align nearest|phase] [--blend states|projections|nearest] [--pull P] [--warp W] [--also-warp W ...]
         [--warp-window S] [--stall-pull G] [--also FIELD=VALUE[,...] ...]
         [--per-command] [--extrapolate] [--no-baseline] [--map]
 
@@ -22,9 +22,10 @@ RUN holds a fitted manifold and a trained DYN. Printed, for the governed blend (
 ``--warp W``: SpeedConfig.warp (default 0.15: the gait time-warped by up to 1 +- W; 0: the
 governor alone); ``--also-warp W ...``: more rows of the governed blend with these warps, side by
 side. ``--warp-window S``, ``--stall-pull G``: SpeedConfig.warp_window and stall_pull;
-``--also warp_window=0.5,stall_pull=0 ...``: more rows, each with these SpeedConfig fields
-changed. ``--map``: first, the map the governor drives: the speed walked (mean of the last 10 s)
-under the blend alone held at 101 blend speeds across the trials' range, from the first start.
+``--also warp_window=0.5,stall_pull=0 ...``: more rows, each with these SpeedConfig (or
+SynthesisConfig: ``confine=0.45``) fields changed. ``--map``: first, the map the governor drives:
+the speed walked (mean of the last 10 s) under the blend alone held at 101 blend speeds across
+the trials' range, from the first start.
 For the held-out test, fit a run with ``fit --exclude 07_08``, train it, and pass ``--commands 1.35``.
 """
 
@@ -41,7 +42,7 @@ import torch
 from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.matching import MatchingConfig
 from motionmanifold.control.schedule import Start, parse_start
-from motionmanifold.control.speed import SpeedConfig
+from motionmanifold.control.speed import BLENDS, SpeedConfig
 from motionmanifold.control.synthesis import SynthesisConfig
 from motionmanifold.dynamics.run import load_trained
 from motionmanifold.evaluation.metrics import mean_jerk
@@ -68,18 +69,25 @@ def finite_median(values: list[float]) -> float:
     return float(np.median(v)) if v.size else float("nan")
 
 
-def speed_fields(spec: str) -> dict[str, float]:
-    """``--also``'s "warp_window=0.5,stall_pull=0" -> SpeedConfig fields (numbers only)."""
-    known = {f.name for f in fields(SpeedConfig)}
-    out = {}
+def speed_fields(spec: str) -> tuple[dict[str, object], dict[str, object]]:
+    """``--also``'s "warp_window=0.5,blend=nearest,confine=0.45" -> (SpeedConfig fields,
+    SynthesisConfig fields): a field of either, numbers where the field holds one."""
+    speed = {f.name: f for f in fields(SpeedConfig) if f.name != "speed"}
+    synthesis = {f.name: f for f in fields(SynthesisConfig) if f.name not in ("speed", "heading")}
+    out: tuple[dict[str, object], dict[str, object]] = ({}, {})
     for item in spec.split(","):
-        name, _, value = item.partition("=")
-        if name.strip() not in known:
-            raise SystemExit(f"--also {spec}: SpeedConfig has no field {name.strip()!r}")
+        name, _, value = (t.strip() for t in item.partition("="))
+        where = 0 if name in speed else 1 if name in synthesis else None
+        if where is None:
+            raise SystemExit(f"--also {spec}: neither SpeedConfig nor SynthesisConfig has a field {name!r}")
+        field = (speed, synthesis)[where][name]
+        if isinstance(field.default, str):
+            out[where][name] = value
+            continue
         try:
-            out[name.strip()] = float(value)
+            out[where][name] = float(value)
         except ValueError:
-            raise SystemExit(f"--also {spec}: {name.strip()} needs a number, got {value!r}") from None
+            raise SystemExit(f"--also {spec}: {name} needs a number, got {value!r}") from None
     return out
 
 
@@ -113,7 +121,8 @@ def held_summary(
         f"(max {locked.max():.3f}, within the real trials' most {int(np.sum(locked <= max(real_skate)))}/"
         f"{len(locked)}); jerk {np.nanmean(jerk):.0f} m/s^3 (real "
         f"{min(real_jerk):.0f}-{max(real_jerk):.0f}); off-manifold frames "
-        f"{sum(r.off_manifold for r in rows)}; all finite {all(r.finite for r in rows)}",
+        f"{sum(r.off_manifold for r in rows)} (confined by --confine {sum(r.confined for r in rows)}); "
+        f"all finite {all(r.finite for r in rows)}",
         f"  within-step speed modulation (0.1-s speed SD / mean) median "
         f"{finite_median([r.modulation for r in rows]):.3f} (real trials {min(real_modulation):.3f}-"
         f"{max(real_modulation):.3f}; 0: a root gliding at one speed)",
@@ -154,7 +163,7 @@ def main() -> None:
     p.add_argument("--gain", type=float, default=SpeedConfig().gain)
     p.add_argument("--open-loop", action="store_true", help="also the blend without the governor")
     p.add_argument("--align", default=SpeedConfig().align, choices=["nearest", "phase"])
-    p.add_argument("--blend", default=SpeedConfig().blend, choices=["states", "projections"])
+    p.add_argument("--blend", default=SpeedConfig().blend, choices=list(BLENDS))
     p.add_argument("--pull", type=float, default=SpeedConfig().pull)
     p.add_argument("--top-pull", type=float, default=SpeedConfig().top_pull)
     p.add_argument("--stall-pull", type=float, default=SpeedConfig().stall_pull, help="SpeedConfig's")
@@ -209,7 +218,8 @@ def main() -> None:
         )
     ]
     for spec in args.also:
-        changed = SynthesisConfig(speed=replace(base, **speed_fields(spec)))
+        speed_changes, synthesis_changes = speed_fields(spec)
+        changed = replace(SynthesisConfig(speed=replace(base, **speed_changes)), **synthesis_changes)
         modes.append((f"governed blend ({spec})", dyn_synthesizer(ctx, changed)))
     for w in args.also_warp:
         warped = SynthesisConfig(speed=replace(base, warp=w))
@@ -235,7 +245,7 @@ def main() -> None:
                     f"settle {settle}  stride {r.gait.stride:4.2f} m ({r.stride_error:5.1%})  cadence "
                     f"{r.gait.cadence:5.1f}/min ({r.cadence_error:5.1%})  skating {r.gait.skating:.3f} "
                     f"(locked {r.skating_locked:.3f})  modulation {r.modulation:.3f}  "
-                    f"off {r.off_manifold}"
+                    f"off {r.off_manifold}  confined {r.confined}"
                 )
         for r in ramps(frames, synth, starts, [(1.0, 1.8), (1.8, 1.0)], length):
             print(

@@ -29,6 +29,10 @@ transitions' default control after the target and the stabilization).
 ``--pace P`` synthesizes with SpeedConfig.pace = P (beyond the paper: every warped step rescaled
 towards the training trials' latent step length there, control/pace.py); ``--cadence G`` with
 SpeedConfig.cadence = G (the cadence governor's gain, control/cadence.py).
+``--confine F`` synthesizes everything with SynthesisConfig.confine = F (beyond the paper: each new
+state whose GP variance is above F times the prior variance moved back towards the nearest training
+latent until it is not, control/confidence.py; below the off-manifold fraction, 0.5, no frame is
+off the manifold by construction, and the other figures say what it costs).
 ``--quick`` shortens everything (a smoke run: 1,200 frames, a subset of pairs, fewer samples).
 ``--unseen FILE`` (with RUN fitted with ``fit --exclude`` that trial): control by the file, held
 from frame 300 for --hold frames from every trial: its speed against the file's, and the MMD
@@ -84,7 +88,7 @@ def own_row(label: str, g: OwnGait, real: RealGait) -> str:
     return (
         f"{label:<26} slope {g.slope:5.2f}  speed {speed_ok:2d}/{K}  stride {stride_ok:2d}/{K}  "
         f"cadence {cadence_ok:2d}/{K}  tail speeds {v.min():.2f}-{v.max():.2f} m/s  skating {skate:.3f}  "
-        f"off-manifold frames {int(g.off_manifold.sum())}  finite {g.finite}"
+        f"off-manifold frames {int(g.off_manifold.sum())} (confined {g.confined})  finite {g.finite}"
     )
 
 
@@ -99,7 +103,7 @@ def held_rows(label: str, h: HeldControl, real: RealGait, labeller: TrialLabelle
         f"{(np.median(settle) if settle.size else np.nan):5.0f} frames "
         f"(settled {settle.size}/{len(h.settle)})  labelled q {h.label_share(labeller):6.1%}  "
         f"stride+cadence within 15% {gait_ok:6.1%}  skating {skate:.3f}  max pose change {change:.3f} m  "
-        f"off-manifold frames {int(h.off_manifold.sum())}"
+        f"off-manifold frames {int(h.off_manifold.sum())} (confined {h.confined})"
     ]
     if np.isfinite(h.released_speed).any():
         ok = np.abs(h.released_speed - h.q_speed) <= 0.1 * h.q_speed
@@ -111,7 +115,7 @@ def held_rows(label: str, h: HeldControl, real: RealGait, labeller: TrialLabelle
 
 
 def unseen_rows(
-    ctx: SynthesisContext, real: RealGait, labeller: TrialLabeller, path: Path, hold: int
+    ctx: SynthesisContext, real: RealGait, labeller: TrialLabeller, path: Path, hold: int, confine: float
 ) -> None:
     target = load_file_target(path, ctx.latent.frames, ctx.latent.decoder, ctx.latent.X, ctx.n)
     ctx.add_target(target)
@@ -120,7 +124,7 @@ def unseen_rows(
     names = ctx.latent.frames.names
     starts = [Start(trial=n, phase=0.3) for n in names]
     plan = [[ControlSegment(300, hold, trial=target.name)] for _ in names]
-    s = synthesize(ctx, starts, plan, SynthesisConfig(frames=300 + hold))
+    s = synthesize(ctx, starts, plan, SynthesisConfig(frames=300 + hold, confine=confine))
     nearest = set(np.argsort(np.abs(real.speeds - target.speed))[:2].tolist())
     speeds, hits, total = [], 0, 0
     for y in s.poses:
@@ -191,6 +195,9 @@ def main() -> None:
         help="beyond the paper: SpeedConfig.cadence (the cadence governor's gain, 1/s)",
     )
     ap.add_argument("--stall-pull", type=float, default=SpeedConfig.stall_pull, help="SpeedConfig's")
+    ap.add_argument(
+        "--confine", type=float, default=SynthesisConfig.confine, help="SynthesisConfig's (0: off)"
+    )
     args = ap.parse_args()
     speed = SpeedConfig(
         track_warp=args.track_warp,
@@ -242,6 +249,7 @@ def main() -> None:
         gain += f", own warp {args.own_warp:g}" if args.own_warp else ""
         gain += f", pace {args.pace:g}" if args.pace else ""
         gain += f", cadence gain {args.cadence:g}" if args.cadence else ""
+        gain += f", confine {args.confine:g}" if args.confine else ""
         print(f"\n== {variant}, recipe {recipe}, track rule {rule}{gain} ({len(trained.log)} epochs)")
         if "own" not in args.skip:
             for default in ("own", "hold"):
@@ -254,11 +262,19 @@ def main() -> None:
                     tail=min(600, frames // 2),
                     track_gain=args.track_gain,
                     speed=speed,
+                    confine=args.confine,
                 )
                 print(own_row(f"own gait, default {default}", g, real), flush=True)
         if "held" not in args.skip:
             h = held_control(
-                ctx, real, switch=300, hold=args.hold, pairs=pairs, track_gain=args.track_gain, speed=speed
+                ctx,
+                real,
+                switch=300,
+                hold=args.hold,
+                pairs=pairs,
+                track_gain=args.track_gain,
+                speed=speed,
+                confine=args.confine,
             )
             for row in held_rows("held target control", h, real, labeller):
                 print(row, flush=True)
@@ -272,6 +288,7 @@ def main() -> None:
                 pairs=pairs,
                 track_gain=args.track_gain,
                 speed=speed,
+                confine=args.confine,
             )
             for row in held_rows("held 300, then released", h, real, labeller):
                 print(row, flush=True)
@@ -286,6 +303,7 @@ def main() -> None:
                         control=c,
                         track_gain=args.track_gain,
                         speed=speed,
+                        confine=args.confine,
                     ),
                 )
                 within = tr.r_q[tr.switch : tr.switch + 60]
@@ -298,7 +316,7 @@ def main() -> None:
                     flush=True,
                 )
         if "stab" not in args.skip:
-            stab = StabilizationConfig(frames=min(frames, 1000), speed=speed)
+            stab = StabilizationConfig(frames=min(frames, 1000), speed=speed, confine=args.confine)
             st = stabilization(ctx, labeller, stab)
             diag = Stabilization.diagonal_mass
             near = Stabilization.near_diagonal_mass
@@ -307,7 +325,7 @@ def main() -> None:
             text += f"(real {near(st.reference):.3f})"
             print(f"{'stabilization (Fig. 4)':<26} {text}", flush=True)
         if args.unseen is not None:
-            unseen_rows(ctx, real, labeller, args.unseen, args.hold)
+            unseen_rows(ctx, real, labeller, args.unseen, args.hold, args.confine)
         print(f"  ({time.perf_counter() - t0:.0f} s)")
 
 

@@ -4,7 +4,7 @@ hold, and do walk <-> run speed changes work?
     python benchmarks/bench_turning.py RUN [--recipe tracking] [--variant full] [--seconds 60]
         [--speeds 1.0 1.6 2.2] [--lead 0.3] [--engage 10] [--sharp 60] [--pull P] [--veer-pull P] [--ahead 1]
         [--figures DIR]
-        [--skip-held] [--top-pull P] [--cadence G]
+        [--skip-held] [--top-pull P] [--cadence G] [--blend states|nearest] [--confine F]
 
 RUN holds a fitted manifold of subject 16 (or any data with turning trials) and a trained DYN.
 Printed (aims of the issue "Beyond straight walking" in brackets):
@@ -32,7 +32,7 @@ import torch
 
 from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.heading import HeadingConfig
-from motionmanifold.control.speed import SpeedConfig
+from motionmanifold.control.speed import BLENDS, SpeedConfig
 from motionmanifold.control.styles import STRAIGHT, of_kind
 from motionmanifold.control.synthesis import SynthesisConfig
 from motionmanifold.dynamics.run import load_trained
@@ -74,6 +74,10 @@ def main() -> None:
     ap.add_argument("--warp", type=float, default=SpeedConfig.warp, help="SpeedConfig.warp")
     ap.add_argument("--track-warp", type=float, default=SpeedConfig.track_warp, help="SpeedConfig.track_warp")
     ap.add_argument("--cadence", type=float, default=SpeedConfig.cadence, help="SpeedConfig.cadence")
+    ap.add_argument("--blend", default=SpeedConfig.blend, choices=list(BLENDS), help="SpeedConfig.blend")
+    ap.add_argument(
+        "--confine", type=float, default=SynthesisConfig.confine, help="SynthesisConfig.confine (0: off)"
+    )
     args = ap.parse_args()
     torch.set_num_threads(1)
     ctx = SynthesisContext.for_trained(load_trained(args.run, args.variant, recipe=args.recipe))
@@ -90,10 +94,18 @@ def main() -> None:
     config = SynthesisConfig(
         heading=heading,
         speed=SpeedConfig(
-            top_pull=args.top_pull, warp=args.warp, track_warp=args.track_warp, cadence=args.cadence
+            top_pull=args.top_pull,
+            warp=args.warp,
+            track_warp=args.track_warp,
+            cadence=args.cadence,
+            blend=args.blend,
         ),
+        confine=args.confine,
     )
-    print(f"run {args.run} ({args.variant}, {args.recipe}); {heading}; {config.speed}")
+    print(
+        f"run {args.run} ({args.variant}, {args.recipe}); {heading}; {config.speed}; "
+        f"confine {config.confine:g}"
+    )
 
     real = real_turns(ctx)
     print("\nreal 90-degree turns: trial, speed m/s, change deg, duration s, skating (feet locked)")

@@ -317,6 +317,23 @@ def test_the_variance_is_the_decoders_and_lower_on_the_data(run: mm.Run) -> None
     assert list(run.trial_speeds) == list(run.trials)
 
 
+def test_a_confined_crowd_keeps_its_variance_within_the_bound_and_joins_only_its_like(run: mm.Run) -> None:
+    far = [[float(v) for v in run.ctx.latent.X.max(axis=0) * 3]]
+    free, bound = run.controller(starts=["07_04@0.3"]), run.controller(starts=["07_04@0.3"], confine=0.4)
+    free.set_target(far)
+    bound.set_target(far)
+    v_free = np.array([free.step().variance[0] for _ in range(40)])
+    v_bound = np.array([bound.step().variance[0] for _ in range(40)])
+    assert v_free.max() > 0.5 * run.prior_variance  # followed freely, the far point leaves the manifold
+    assert v_bound.max() <= 0.4 * run.prior_variance * (1 + 1e-5)
+    bound.add(["07_12"])  # added characters take the crowd's bound
+    assert bound.driver.confine_limit == pytest.approx(0.4 * run.prior_variance)
+    with pytest.raises(mm.MotionManifoldError, match="confine"):
+        bound.join(run.controller(starts=["07_04"]))
+    with pytest.raises(mm.MotionManifoldError, match="confine must be in"):
+        run.controller(starts=["07_04"], confine=1.5)
+
+
 def test_a_recording_keeps_what_was_stepped_and_bounds_it(run: mm.Run, tmp_path: Path) -> None:
     crowd = run.controller(starts=["07_04@0.3", "07_12@0.5"], positions=[[0.0, 0.0], [1.0, 2.0]])
     frames = frames_of(crowd, 300)

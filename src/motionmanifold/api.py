@@ -197,6 +197,7 @@ class Run:
         compile: bool = False,
         positions: Sequence[Sequence[float]] | None = None,
         headings: Sequence[float] | None = None,
+        confine: float = 0.0,
     ) -> Crowd:
         """B characters, one per start (``TRIAL@PHASE``, ``TRIAL`` or a latent point ``x1,x2,...``),
         all under default control until commanded. ``default``: "own" (the paper's: a character's
@@ -204,7 +205,8 @@ class Run:
         start trial). ``positions`` (B x (x, z), m) and ``headings`` (B, rad) place the characters
         on the ground (default: all at the origin, facing +z). ``speed`` tunes the speed governor,
         ``precision`` "float32" decodes faster, ``compile`` runs the step through torch.compile
-        (see control.controller.Controller)."""
+        (see control.controller.Controller); ``confine`` > 0 keeps every new latent state's GP
+        variance within that fraction of the prior variance (``synthesize --confine``)."""
         if isinstance(starts, str):
             starts = [starts]
         if not all(isinstance(s, str) for s in starts):
@@ -216,7 +218,7 @@ class Run:
                 "controller: starts is empty; give at least one start, e.g. ['07_04@0.3']"
             )
         parsed = [parse_start(s) for s in starts]
-        return Crowd(self, parsed, default, speed, precision, compile, positions, headings)
+        return Crowd(self, parsed, default, speed, precision, compile, positions, headings, confine)
 
     def to_motion(
         self, frames: Sequence[Frame], character: int = 0, name: str = "synthesis", foot_lock: bool = False
@@ -259,6 +261,7 @@ class Crowd:
         compile: bool,
         positions: Sequence[Sequence[float]] | None = None,
         headings: Sequence[float] | None = None,
+        confine: float = 0.0,
     ) -> None:
         ctx = run.ctx
         for s in starts:
@@ -271,7 +274,8 @@ class Crowd:
                     f"controller: a latent start needs {ctx.latent.dim} values, got {len(s.point)}"
                 )
         self._run = run
-        self._options = (default, speed, precision, compile)  # what add() starts characters with
+        # what add() starts characters with
+        self._options = (default, speed, precision, compile, confine)
         history = torch.stack([ctx.history(s) for s in starts])
         B = len(starts)
         self._heading = np.zeros(B) if headings is None else _placement(headings, B, 1, "headings")[:, 0]
@@ -284,6 +288,7 @@ class Crowd:
             default=default,
             start_tracks=[None if s.trial is None else ctx.track_index(s.trial) for s in starts],
             headings=self._heading.tolist(),
+            confine=confine,
         )
         self._fps = run.fps
         self._xz = np.zeros((B, 2)) if positions is None else _placement(positions, B, 2, "positions")
@@ -440,8 +445,8 @@ class Crowd:
     ) -> list[int]:
         """More characters, started as :meth:`Run.controller` starts them and with this crowd's
         settings, stepped with the others from the next step on; their indices."""
-        default, speed, precision, compile = self._options
-        new = self._run.controller(starts, default, speed, precision, compile, positions, headings)
+        default, speed, precision, compile, confine = self._options
+        new = self._run.controller(starts, default, speed, precision, compile, positions, headings, confine)
         first = self.batch
         self.join(new)
         return list(range(first, self.batch))
@@ -465,8 +470,10 @@ class Crowd:
             raise MotionManifoldError(f"join: {other!r} is not a Crowd")
         if other._run is not self._run:
             raise MotionManifoldError("join: the crowds drive different runs")
-        if other._options[:3] != self._options[:3]:
-            raise MotionManifoldError("join: the crowds have different default, speed or precision settings")
+        if (other._options[:3], other._options[4]) != (self._options[:3], self._options[4]):
+            raise MotionManifoldError(
+                "join: the crowds have different default, speed, precision or confine settings"
+            )
         frame = self.frame
         self.driver.extend(other.driver)
         self._xz = np.concatenate([self._xz, other._xz])

@@ -458,6 +458,22 @@ def synthesize(
             "(0: off).",
         ),
     ] = SpeedConfig.cadence,
+    blend: Annotated[
+        str,
+        typer.Option(
+            help="Beyond the paper: how a speed between two trials' becomes control states: states (the "
+            "mean of the two trials' windows) or nearest (the window of the trial nearer in speed; the "
+            "warp covers the rest).",
+        ),
+    ] = SpeedConfig.blend,
+    confine: Annotated[
+        float | None,
+        typer.Option(
+            help="Beyond the paper: move each new latent state whose GP variance is above CONFINE times "
+            "the prior variance back towards the nearest training latent until it is not (0: off, "
+            "the default).",
+        ),
+    ] = None,
     foot_lock: Annotated[
         bool,
         typer.Option(
@@ -486,10 +502,13 @@ def synthesize(
             own_warp=own_warp,
             pace=pace,
             cadence=cadence,
+            blend=blend,
         ),
     )
     if reset_every is not None:
         synthesis = dataclasses.replace(synthesis, reset_every=reset_every)
+    if confine is not None:
+        synthesis = dataclasses.replace(synthesis, confine=confine)
     opts = SynthesizeOptions(
         run=run,
         start=parse_start(start),
@@ -509,6 +528,7 @@ def synthesize(
         f"stride {_fmt(r.stride_length, 2)} m / {_fmt(r.stride_period, 2)} s, "
         f"{r.off_manifold} frames off the manifold, walking for {r.stable_frames} frames, "
         f"foot skating {_fmt(r.foot_skating, 2)}"
+        + (f", {r.confined} frames confined" if synthesis.confine > 0 else "")
         + (f" ({_fmt(r.foot_skating_unlocked, 2)} before the foot lock)" if opts.foot_lock else "")
         + (
             f"; commanded {r.commanded_speed:.2f} m/s at the end, "

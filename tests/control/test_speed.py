@@ -110,18 +110,28 @@ def test_the_top_pull_works_only_at_the_top_of_the_range_in_proportion_to_the_sh
     assert gov.top_pull(blend[:1], command[:1], np.array([np.nan]))[0] == 0.0  # no speed walked yet
     with pytest.raises(MotionManifoldError, match="top pull"):
         SpeedConfig(top_pull=1.5)
+    with pytest.raises(MotionManifoldError, match="states, projections, nearest, got 'mean'"):
+        SpeedConfig(blend="mean")
 
 
-@pytest.mark.parametrize("align", ["nearest", "phase"])
+@pytest.mark.parametrize(
+    ("align", "blend", "at", "weight"),
+    [
+        ("nearest", "states", 0.3, 0.3),
+        ("phase", "states", 0.3, 0.3),
+        # no blend: the window of the trial nearer the blend speed alone
+        ("nearest", "nearest", 0.3, 0.0),
+        ("nearest", "nearest", 0.7, 1.0),
+    ],
+)
 def test_speed_control_states_blend_the_bracketing_trials_windows(
-    trained: TrainedDynamics, align: str
+    trained: TrainedDynamics, align: str, blend: str, at: float, weight: float
 ) -> None:
     ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
     lo, hi = ctx.speeds.low, ctx.speeds.high
-    command = lo + 0.3 * (hi - lo)
-    driver = Driver(
-        ctx, ctx.history(Start("07_04", 0.3))[None], speed=SpeedConfig(feedback=False, align=align)
-    )
+    command = lo + at * (hi - lo)
+    speed = SpeedConfig(feedback=False, align=align, blend=blend)
+    driver = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], speed=speed)
     driver.command(0, SpeedCommand(SpeedTarget.hold(command), "speed"))
     seen: list[torch.Tensor] = []
     original = driver.controller.step
@@ -139,7 +149,7 @@ def test_speed_control_states_blend_the_bracketing_trials_windows(
         if align == "phase":  # the slower trial leads (weight 0.3 < 0.5); the faster follows its phase
             rows[1] = ctx.phases.align(int(fast[0]), float(ctx.phases.phase[rows[0]]), ctx.n)
         a, b = (ctx.track_X[ctx.tracks.history[r]] for r in rows)
-        assert torch.allclose(seen[-1][0], torch.lerp(a, b, 0.3), atol=1e-5)
+        assert torch.allclose(seen[-1][0], torch.lerp(a, b, weight), atol=1e-5)
         assert not torch.allclose(a, b)  # the two windows differ: the blend is not vacuous
     assert driver.blend_speed[0] == pytest.approx(command)
     assert np.isfinite(driver.walked_speed()).all()

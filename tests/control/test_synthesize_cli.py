@@ -115,6 +115,26 @@ def test_synthesize_under_a_speed_ramp_records_the_command(trained_run: Path, tm
     assert command[90:] == pytest.approx([1.6] * 60)
 
 
+def test_synthesize_confined_keeps_every_frame_on_the_manifold_and_says_so(
+    trained_run: Path, tmp_path: Path
+) -> None:
+    bvh, js = tmp_path / "far.bvh", tmp_path / "far.json"
+    far = ",".join(f"{v:.3f}" for v in load_manifold(trained_run / "manifold.npz").X.max(axis=0) * 3)
+    base = ["synthesize", str(trained_run), "--start", "07_04@0.3", "--frames", "90",
+            "--control", f"10:{far}+60", "-o", str(bvh)]  # fmt: skip
+    free = cli(*base)
+    assert free.returncode == 0, free.stderr
+    assert "frames confined" not in free.stdout
+    assert int(re.search(r"(\d+) frames off the manifold", free.stdout)[1]) > 0  # type: ignore[index]
+    r = cli(*base, "--confine", "0.4", "--blend", "nearest", "--json", str(js))
+    assert r.returncode == 0, r.stderr
+    assert "0 frames off the manifold" in r.stdout
+    confined = int(re.search(r"(\d+) frames confined", r.stdout)[1])  # type: ignore[index]
+    record = json.loads(js.read_text())
+    assert confined > 0 and len(record["confined_frames"]) == confined
+    assert record["off_manifold_frames"] == [] and record["config"]["confine"] == 0.4
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -146,6 +166,11 @@ def test_synthesize_under_a_speed_ramp_records_the_command(trained_run: Path, tm
         (
             ["--start", "07_04@0.1", "--cadence", "-1"],
             r"cadence gain \(--cadence\) must be in \[0, 100\] 1/s, got -1",
+        ),
+        (["--start", "07_04@0.1", "--confine", "2"], r"--confine must be in \[0, 1\] \(0: off\), got 2"),
+        (
+            ["--start", "07_04@0.1", "--blend", "mean"],
+            "speed blend must be one of states, projections, nearest",
         ),
     ],
 )

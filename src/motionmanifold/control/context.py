@@ -49,6 +49,10 @@ class SynthesisContext:
             self.projected = self.net.embed(tables.X, tables.FX_in)[1]
             far = torch.full((1, latent.dim), 1e3, dtype=torch.float64, device=self.device)
             self.prior_variance = float(latent.decoder.decode_variance(far)[0])
+        # the variance kernel's lengthscales (d,), the metric in which control/confidence.py finds a
+        # state's nearest training latent; None for a decoder without them (PCA's)
+        ls = getattr(latent.decoder, "var_log_lengthscales", None)
+        self.kernel_scale = None if ls is None else ls.detach().exp().to(self.device, torch.float64)
         self.data_step = median_step(latent)
         self.track_names: list[str] = list(latent.frames.names)
         self.track_speeds: list[float] = [float(v) for v in latent.frames.speeds]  # m/s, as track_names

@@ -161,6 +161,24 @@ class Controller:
             self.pose = torch.cat([self.pose, other.pose])
             self._e = torch.cat([self._e, other._e])
 
+    def relocate(self, index: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """Move the current state of characters ``index`` (k,) to ``x`` (k, d) after a step, as if
+        the step had made it: their pose is decoded again, and Theta's embedding (the next step's
+        input) and the own-history projection of the step just taken are remade. Phi's state is
+        kept: it read the states before this one. Returns the new poses (k, D)."""
+        if self.steps == 0:
+            raise MotionManifoldError("relocate moves the state a step made; no step has been taken")
+        net = self.net
+        with torch.inference_mode():
+            xs = x.to(self.device, torch.float32)
+            pose = net.decode(xs)
+            e, gi = net.embed(xs, pose)
+            slot = (self._count - 1) % net.n
+            self.x[index], self.pose[index], self._e[index] = xs, pose, e
+            self._ring[slot, index] = gi
+            self._ring[slot + net.n, index] = gi
+        return pose
+
     def _state(self) -> torch.Tensor:
         """Phi's hidden state, made from the current window before the first step (as step does)."""
         if self._h is None:

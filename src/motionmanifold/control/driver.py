@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from ..errors import MotionManifoldError
 from ..features.pose import FORWARD, LATERAL, YAW_RATE
 from .cadence import PhaseMeter, StrideRates, cadence_update
+from .confidence import confine
 from .context import SynthesisContext
 from .controller import ControlContext, Controller, Frame
 from .heading import HeadingConfig, HeadingTarget, steer, wrap, wrapped_degrees
@@ -108,6 +109,7 @@ class Driver:
         "own_step",
         "cadence_log",
         "_warped",
+        "confined",
     )
 
     def __init__(
@@ -123,12 +125,15 @@ class Driver:
         start_tracks: Sequence[int | None] | None = None,
         heading: HeadingConfig | None = None,
         headings: Sequence[float] | None = None,
+        confine: float = 0.0,
     ) -> None:
         """``history`` (B, n, d): each character's n latest latent states. ``default``: what None
         means, "own" or "hold" (see the module); ``start_tracks`` (B,): the track each character
         starts in (None for a latent-point start), what "hold" holds before any command;
         ``headings`` (B,): the characters' start headings (radians, default 0), what absolute
-        heading commands are measured against."""
+        heading commands are measured against. ``confine``: each new state whose GP variance is
+        above this fraction of the prior variance is moved back towards the nearest training
+        latent until it is not (see :mod:`.confidence`; 0 is off)."""
         if not 0.0 <= track_gain <= 1.0:
             raise MotionManifoldError(f"track gain must be in [0, 1], got {track_gain}")
         if default not in ("own", "hold"):
@@ -197,6 +202,12 @@ class Driver:
         # the governor's blend speed at the last step (NaN for characters not under a speed command)
         self.blend_speed = np.full(B, np.nan)
         self.default = default
+        if not (math.isfinite(confine) and 0.0 <= confine <= 1.0):
+            raise MotionManifoldError(f"confine must be in [0, 1] (0: off), got {confine}")
+        # the largest GP variance a new state keeps (0: no bound; a decoder without confidence,
+        # PCA's, has none to bound)
+        self.confine_limit = confine * ctx.prior_variance if ctx.prior_variance > 0 else 0.0
+        self.confined = np.zeros(B, dtype=bool)  # whose state was confined at the last step
         self._held: list[Command] = [None] * B  # what None stands for under "hold"
         # the speed of the gait each character last followed (its start trial's, a trial's, a
         # speed command's final one), what SpeedConfig.own_warp keeps under default control; NaN:
@@ -250,9 +261,12 @@ class Driver:
         """Append ``other``'s characters (their commands and state) to this batch."""
         if other.ctx is not self.ctx:
             raise MotionManifoldError("extend: the drivers control different runs")
-        mine = (self.speed, self.default, self.track_gain, self.heading_cfg)
-        if (other.speed, other.default, other.track_gain, other.heading_cfg) != mine:
-            raise MotionManifoldError("extend: the drivers have different speed, default or track settings")
+        mine = (self.speed, self.default, self.track_gain, self.heading_cfg, self.confine_limit)
+        theirs = (other.speed, other.default, other.track_gain, other.heading_cfg, other.confine_limit)
+        if theirs != mine:
+            raise MotionManifoldError(
+                "extend: the drivers have different speed, default, track or confine settings"
+            )
         B = self.batch
         if self._governor is not None or other._governor is not None:
             self.governor.extend(other.governor)  # both made on demand, then joined
@@ -520,6 +534,8 @@ class Driver:
         pull = self._warp_own(x, walking, pull)
         before = x.double().cpu().numpy() if self._pace is not None else None
         frame = self.controller.step(target, mask, pull)
+        if self.confine_limit > 0:
+            frame = self._confine(frame)
         after = frame.latent.double().cpu().numpy()  # what the span and the pace read
         if before is not None:
             goals_, gains_ = (None, None) if pull is None else (p.double().cpu().numpy() for p in pull)
@@ -537,6 +553,20 @@ class Driver:
         self._since += 1
         self._track_before = track
         return frame
+
+    def _confine(self, frame: Frame) -> Frame:
+        """The step's new states held within the variance limit (SynthesisConfig.confine): those
+        beyond it are moved towards the training latents, their poses decoded again."""
+        ctx = self.ctx
+        x, moved = confine(
+            ctx.latent.decoder.decode_variance, frame.latent, ctx.X, self.confine_limit, ctx.kernel_scale
+        )
+        self.confined[:] = False
+        if moved.numel() == 0:
+            return frame
+        self.confined[moved.cpu().numpy()] = True
+        self.controller.relocate(moved, x[moved])
+        return Frame(self.controller.x, self.controller.pose)
 
     def _govern_cadence(self, after: Array) -> None:
         """SpeedConfig.cadence: the stride rates after this step, and the integral law for the
@@ -802,6 +832,8 @@ class Driver:
         gains = np.where(walking, gains, np.maximum(gains, self.speed.stall_pull))
         self.blend_speed[chars] = blend
         slow, fast, w = ctx.speeds.bracket(blend)
+        if self.speed.blend == "nearest":
+            w = np.where(w >= 0.5, 1.0, 0.0)
         xc = x[torch.as_tensor(chars, device=ctx.device)]
         both = torch.as_tensor(np.stack([slow, fast]), device=ctx.device)
         rows = list(ctx.tracks.align(xc, both, ctx.track_X).cpu().numpy())

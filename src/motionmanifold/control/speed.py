@@ -45,6 +45,9 @@ from ..errors import MotionManifoldError
 Array = NDArray[np.float64]
 
 
+BLENDS = ("states", "projections", "nearest")
+
+
 @dataclass(frozen=True)
 class SpeedConfig:
     gain: float = 0.8  # governor's integral gain (1/s): the blend speed moves gain x error per second
@@ -56,7 +59,10 @@ class SpeedConfig:
     # as the first's) or "phase" (its row at the gait phase of the first's row)
     align: str = "nearest"
     # what is blended: the latent "states" of the two windows (then embedded, as any control
-    # states), or their Psi input "projections" (no decoding: cheaper, not the same function)
+    # states), their Psi input "projections" (no decoding: cheaper, not the same function), or
+    # "nearest": no blend, the window of the trial nearer the blend speed alone (its states lie
+    # on that trial's path, where a mean of two trials' states lies between the paths); the warp
+    # then covers the speed between the two trials
     blend: str = "states"
     # like SynthesisConfig.track_gain for a trial: each new state moves this fraction of the way
     # to the blend of the two windows' next rows (0: DYN alone)
@@ -122,8 +128,8 @@ class SpeedConfig:
             raise MotionManifoldError(f"speed governor gain must be >= 0, got {self.gain}")
         if not (math.isfinite(self.window) and self.window > 0):
             raise MotionManifoldError(f"speed window must be > 0 s, got {self.window}")
-        if self.blend not in ("states", "projections"):
-            raise MotionManifoldError(f"speed blend must be states or projections, got {self.blend!r}")
+        if self.blend not in BLENDS:
+            raise MotionManifoldError(f"speed blend must be one of {', '.join(BLENDS)}, got {self.blend!r}")
         if not 0.0 <= self.pull <= 1.0:
             raise MotionManifoldError(f"speed pull must be in [0, 1], got {self.pull}")
         if not 0.0 <= self.top_pull <= 1.0:

@@ -54,6 +54,12 @@ class SynthesisConfig:
     track_gain: float = 0.0
     speed: SpeedConfig = field(default_factory=SpeedConfig)  # how speed targets are governed
     heading: HeadingConfig = field(default_factory=HeadingConfig)  # how heading targets turn
+    # beyond the paper: each new state whose GP variance is above this fraction of the prior
+    # variance is moved back towards the nearest training latent until it is not (the least move
+    # along that line; control/confidence.py); 0 is off. Below off_manifold, it keeps every frame
+    # on the manifold by construction: what it costs the gait is measured apart
+    # (bench_speed.py --also confine=F, bench_steering.py --confine F)
+    confine: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.track_gain <= 1.0:
@@ -64,6 +70,8 @@ class SynthesisConfig:
             raise MotionManifoldError(f"--default must be own or hold, got {self.default!r}")
         if not 0.0 < self.off_manifold <= 1.0:
             raise MotionManifoldError(f"off-manifold fraction must be in (0, 1], got {self.off_manifold}")
+        if not 0.0 <= self.confine <= 1.0:
+            raise MotionManifoldError(f"--confine must be in [0, 1] (0: off), got {self.confine}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,6 +90,8 @@ class Synthesis:
     speed_command: Array | None = None
     # (B, T) the goal heading of each frame under a heading target (radians, + left), NaN elsewhere
     heading_command: Array | None = None
+    # (B, T) which frames' states SynthesisConfig.confine moved back within its variance limit
+    confined: NDArray[np.bool_] | None = None
 
     def __len__(self) -> int:
         return int(self.latents.shape[0])
@@ -117,6 +127,7 @@ def synthesize(
         default=config.default,
         start_tracks=[None if s.trial is None else ctx.track_index(s.trial) for s in starts],
         heading=config.heading,
+        confine=config.confine,
     )
     # the frames at which each character's command changes, and to what
     changes: dict[int, dict[int, Command]] = {}
@@ -129,6 +140,7 @@ def synthesize(
     labels = np.array([driver.label(b) for b in range(B)], dtype=object)
     commanded = np.full((B, T), np.nan)
     goals = np.full((B, T), np.nan)
+    confined = np.zeros((B, T), dtype=bool)
     for k in range(1, T):
         for b, cmd in changes.get(k, {}).items():
             driver.command(b, cmd)
@@ -137,6 +149,7 @@ def synthesize(
         commanded[:, k] = driver.commanded_speeds()
         goals[:, k] = driver.goal
         frame = driver.step()
+        confined[:, k] = driver.confined
         latents.append(frame.latent.clone())
         poses.append(frame.pose.clone())
     path = torch.stack(latents, dim=1).double()
@@ -149,7 +162,7 @@ def synthesize(
     limit = config.off_manifold * ctx.prior_variance if ctx.prior_variance > 0 else np.inf
     st = stability(path, variance, ctx.data_step, limit)
     return Synthesis(
-        x, y, variance, variance > limit, control.astype(str), st.stable_frames, commanded, goals
+        x, y, variance, variance > limit, control.astype(str), st.stable_frames, commanded, goals, confined
     )
 
 

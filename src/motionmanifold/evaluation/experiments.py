@@ -42,6 +42,7 @@ class StabilizationConfig:
     # how the characters are governed; beyond the paper, under the tracking recipe, its own_warp
     # keeps the start trial's speed by the time warp
     speed: SpeedConfig = field(default_factory=SpeedConfig)
+    confine: float = SynthesisConfig.confine  # beyond the paper (control/confidence.py)
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,7 @@ class TransitionConfig:
     seed: int = 0
     reset_every: int = SynthesisConfig.reset_every
     track_gain: float = SynthesisConfig.track_gain
+    confine: float = SynthesisConfig.confine  # beyond the paper (control/confidence.py)
     # beyond the paper, under the tracking recipe: the followed trial's speed kept by the time warp
     # (track_warp), and the target's after it, under default control (own_warp)
     speed: SpeedConfig = field(default_factory=SpeedConfig)
@@ -164,7 +166,7 @@ def stabilization(
         ctx,
         starts,
         [[] for _ in starts],
-        SynthesisConfig(frames=cfg.frames, reset_every=cfg.reset_every, speed=cfg.speed),
+        SynthesisConfig(frames=cfg.frames, reset_every=cfg.reset_every, speed=cfg.speed, confine=cfg.confine),
     )
     n = cfg.frames // cfg.window
     windows = s.poses[:, : n * cfg.window].reshape(len(starts) * n, cfg.window, -1)
@@ -200,6 +202,7 @@ def transition(
         reset_every=cfg.reset_every,
         track_gain=cfg.track_gain,
         speed=cfg.speed,
+        confine=cfg.confine,
     )
     s = synthesize(ctx, starts, plans, synthesis)
     L = cfg.label_window

@@ -81,6 +81,7 @@ class HeldSpeed:
     # foot skating of the tail with the standing feet locked (features.footlock), beyond the paper
     skating_locked: float = float("nan")
     modulation: float = float("nan")  # the tail's within-step speed variation (speed_modulation)
+    confined: int = 0  # frames whose state SynthesisConfig.confine moved back within its limit
 
     @property
     def error(self) -> float:
@@ -103,10 +104,12 @@ class Ramp:
 @dataclass(frozen=True, eq=False)
 class Played:
     """What a controller made of B requests: standardized poses (B, T, D) and the frames each spent
-    off the manifold (B,) (0 for a controller that plays the data)."""
+    off the manifold (B,) (0 for a controller that plays the data), and the frames whose state the
+    confidence bound moved (B,) (SynthesisConfig.confine; 0 without it)."""
 
     poses: Array
     off_manifold: NDArray[np.int64]
+    confined: NDArray[np.int64] | None = None
 
 
 # a controller under test: (starts, schedules, frames) -> what it played
@@ -118,7 +121,8 @@ def dyn_synthesizer(ctx: SynthesisContext, config: SynthesisConfig) -> Synthesiz
 
     def run(starts: Sequence[Start], schedules: Sequence[Sequence[ControlSegment]], frames: int) -> Played:
         syn = synthesize(ctx, starts, schedules, replace(config, frames=frames))
-        return Played(syn.poses, syn.off_manifold.sum(axis=1).astype(np.int64))
+        confined = None if syn.confined is None else syn.confined.sum(axis=1).astype(np.int64)
+        return Played(syn.poses, syn.off_manifold.sum(axis=1).astype(np.int64), confined)
 
     return run
 
@@ -172,6 +176,7 @@ def held_speeds(
                 jerk=mean_jerk(tail_motion),
                 skating_locked=foot_skating(locked),
                 modulation=speed_modulation(tail_motion),
+                confined=0 if played.confined is None else int(played.confined[b]),
             )
         )
     return out

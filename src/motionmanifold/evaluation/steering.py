@@ -170,6 +170,7 @@ class OwnGait:
     tail: tuple[GaitSample, ...]
     off_manifold: NDArray[np.int64]  # (S,) frames
     finite: bool
+    confined: int = 0  # frames, all syntheses: states SynthesisConfig.confine moved
 
     @property
     def slope(self) -> float:
@@ -203,23 +204,28 @@ def own_gait(
     batch: int = 36,
     track_gain: float = 0.0,
     speed: SpeedConfig | None = None,
+    confine: float = 0.0,
 ) -> OwnGait:
     """Every trial x ``phases`` random phases, ``frames`` frames under default control."""
     rng = np.random.default_rng(seed)
     names = ctx.latent.frames.names
     starts = [Start(trial=n, phase=float(rng.uniform(0, 0.9))) for n in names for _ in range(phases)]
     initial = np.repeat(np.arange(len(names)), phases)
-    cfg = SynthesisConfig(frames=frames, default=default, track_gain=track_gain, speed=speed or SpeedConfig())
+    cfg = SynthesisConfig(
+        frames=frames, default=default, track_gain=track_gain, speed=speed or SpeedConfig(), confine=confine
+    )
     tails: list[GaitSample] = []
     off: list[int] = []
     finite = True
+    confined = 0
     for lo in range(0, len(starts), batch):
         chunk = starts[lo : lo + batch]
         s = synthesize(ctx, chunk, [[] for _ in chunk], cfg)
         finite &= bool(np.isfinite(s.poses).all())
         off += [int(o.sum()) for o in s.off_manifold]
+        confined += 0 if s.confined is None else int(s.confined.sum())
         tails += [GaitSample.of(m.slice(frames - tail, frames)) for m in _motions(ctx, s.poses)]
-    return OwnGait(initial, real.speeds[initial], tuple(tails), np.array(off), finite)
+    return OwnGait(initial, real.speeds[initial], tuple(tails), np.array(off), finite, confined)
 
 
 @dataclass(frozen=True)
@@ -234,6 +240,7 @@ class HeldControl:
     off_manifold: NDArray[np.int64]
     q_speed: Array
     windows: list[Array] = field(repr=False)  # standardized poses after settling, for MMD labels
+    confined: int = 0  # frames, all syntheses: states SynthesisConfig.confine moved
 
     def settled_within(self, frames: int) -> float:
         return float(np.mean(np.nan_to_num(self.settle, nan=np.inf) <= frames))
@@ -264,6 +271,7 @@ def held_control(
     pairs: Sequence[tuple[int, int]] | None = None,
     track_gain: float = 0.0,
     speed: SpeedConfig | None = None,
+    confine: float = 0.0,
 ) -> HeldControl:
     """Every ordered pair (p, q), p != q (or ``pairs``), from a random phase of p: default control
     until ``switch``, q for ``hold`` frames, then ``release`` frames of default control."""
@@ -276,14 +284,20 @@ def held_control(
     after: list[GaitSample] = []
     windows: list[Array] = []
     window = round(ctx.latent.frames.fps)
+    confined = 0
     for lo in range(0, len(todo), batch):
         chunk = todo[lo : lo + batch]
         starts = [Start(trial=names[p], phase=float(rng.uniform(0, 0.9))) for p, _ in chunk]
         schedules = [[ControlSegment(switch, hold, trial=names[q])] for _, q in chunk]
         cfg = SynthesisConfig(
-            frames=frames, default=default, track_gain=track_gain, speed=speed or SpeedConfig()
+            frames=frames,
+            default=default,
+            track_gain=track_gain,
+            speed=speed or SpeedConfig(),
+            confine=confine,
         )
         s = synthesize(ctx, starts, schedules, cfg)
+        confined += 0 if s.confined is None else int(s.confined.sum())
         for (_, q), m, o, y in zip(chunk, _motions(ctx, s.poses), s.off_manifold, s.poses, strict=True):
             v = window_speed(m, window)
             target = float(real.speeds[q])
@@ -312,4 +326,5 @@ def held_control(
         np.asarray(off),
         real.speeds[arr[:, 1]],
         windows,
+        confined,
     )

@@ -1,0 +1,56 @@
+"""A confidence bound on the latent path, beyond the paper.
+
+The GP decoder's variance (eq. 4) says how confident the decoded pose is: low near the training
+latents, rising to the prior's far from them, where the GP mean decays to the data's mean pose.
+The paper reads it as the measure of a plausible pose; the controller does not enforce it, and
+DYN's predictions (under a blend of two trials' control windows, or on a smooth manifold whose
+paths lie further apart) can step into the gaps between the trials' paths. ``confine`` moves a
+state whose variance is above a limit back along the straight line towards the nearest training
+latent (nearest in the kernel's lengthscales), to the point where the variance meets the limit,
+found by bisection: the least move along that line that brings it back, not a jump onto the path
+(pulling every state onto the paths freezes the gait; a state inside the limit is not touched).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+
+BISECTIONS = 12  # the segment is halved this often: the state lands within 1/4096 of it from the limit
+
+
+def confine(
+    variance: Callable[[torch.Tensor], torch.Tensor],
+    x: torch.Tensor,
+    anchors: torch.Tensor,
+    limit: float,
+    scale: torch.Tensor | None = None,
+    bisections: int = BISECTIONS,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """States ``x`` (B, d) -> (the states confined, the indices (k,) of those moved).
+
+    ``variance``: latent points (M, d) float64 -> GP variance (M,); ``anchors`` (N, d): the training
+    latents; ``limit``: the largest variance kept; ``scale`` (d,): the kernel's lengthscales, the
+    metric of "nearest" (None: Euclidean). A moved state lies on the segment from its anchor to
+    where it was, at the last bisection point whose variance is within the limit (the anchor itself
+    if none is: the training latents' variance is the noise's, far below any useful limit)."""
+    xd = x.to(torch.float64)
+    var = variance(xd).to(torch.float64)
+    bad = torch.nonzero(var > limit).flatten()
+    if bad.numel() == 0:
+        return x, bad
+    out = xd[bad]
+    A = anchors.to(device=xd.device, dtype=torch.float64)
+    s = torch.ones(xd.shape[-1], dtype=torch.float64, device=xd.device) if scale is None else scale.to(A)
+    nearest = torch.cdist(out / s, A / s).argmin(dim=1)
+    anchor = A[nearest]
+    lo = torch.zeros(len(bad), dtype=torch.float64, device=xd.device)  # within the limit (the anchor)
+    hi = torch.ones_like(lo)  # beyond it (the state)
+    for _ in range(bisections):
+        mid = (lo + hi) / 2
+        ok = variance(torch.lerp(anchor, out, mid[:, None])).to(torch.float64) <= limit
+        lo, hi = torch.where(ok, mid, lo), torch.where(ok, hi, mid)
+    confined = x.clone()
+    confined[bad] = torch.lerp(anchor, out, lo[:, None]).to(x.dtype)
+    return confined, bad

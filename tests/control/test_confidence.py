@@ -1,0 +1,120 @@
+"""The confidence bound (control/confidence.py): the pure function on a variance of known shape, then
+the controller's relocation and a synthesis under it on the real manifold."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from motionmanifold.control.confidence import confine
+from motionmanifold.control.context import SynthesisContext
+from motionmanifold.control.controller import Controller
+from motionmanifold.control.schedule import ControlSegment, Start
+from motionmanifold.control.synthesis import SynthesisConfig, synthesize
+from motionmanifold.dynamics.run import TrainedDynamics
+from motionmanifold.errors import MotionManifoldError
+
+ANCHORS = torch.tensor([[0.0, 0.0], [4.0, 0.0]], dtype=torch.float64)
+
+
+def bump_variance(scale: torch.Tensor, anchors: torch.Tensor = ANCHORS) -> object:
+    """1 - the largest RBF bump over ``anchors``, lengthscales ``scale``: 0 on one, 1 far away."""
+
+    def variance(x: torch.Tensor) -> torch.Tensor:
+        d2 = (((x[:, None, :] - anchors[None]) / scale) ** 2).sum(-1)
+        return 1.0 - torch.exp(-0.5 * d2).max(dim=1).values
+
+    return variance
+
+
+def test_states_within_the_limit_are_not_moved() -> None:
+    scale = torch.tensor([1.0, 1.0], dtype=torch.float64)
+    x = torch.tensor([[0.3, 0.1], [3.8, -0.2]], dtype=torch.float64)
+    out, moved = confine(bump_variance(scale), x, ANCHORS, 0.5, scale)  # type: ignore[arg-type]
+    assert moved.numel() == 0
+    assert torch.equal(out, x)
+
+
+def test_a_state_beyond_the_limit_moves_the_least_way_back_to_it() -> None:
+    scale = torch.tensor([1.0, 1.0], dtype=torch.float64)
+    var = bump_variance(scale)
+    x = torch.tensor([[0.1, 0.2], [0.0, 3.0], [5.5, 0.0]], dtype=torch.float64)
+    out, moved = confine(var, x, ANCHORS, 0.5, scale)  # type: ignore[arg-type]
+    assert moved.tolist() == [1, 2]
+    assert torch.equal(out[0], x[0])
+    # on the line to the nearest anchor, at the radius where 1 - exp(-r^2 / 2) = 0.5
+    r = np.sqrt(2 * np.log(2))
+    assert out[1].tolist() == pytest.approx([0.0, r], abs=2e-3)
+    assert out[2].tolist() == pytest.approx([4.0 + r, 0.0], abs=2e-3)
+    v = var(out)  # type: ignore[operator]
+    assert bool((v[1:] <= 0.5).all()) and bool((v[1:] > 0.499).all())
+
+
+def test_nearest_is_in_the_kernels_lengthscales() -> None:
+    # (2, 0) is 2 from the first anchor and 1.5 from the second in plain distance; a lengthscale of
+    # 10 along the first dimension makes the first the nearer (and the more confident) one
+    anchors = torch.tensor([[0.0, 0.0], [2.0, 1.5]], dtype=torch.float64)
+    scale = torch.tensor([10.0, 1.0], dtype=torch.float64)
+    var = bump_variance(scale, anchors)
+    x = torch.tensor([[2.0, 0.0]], dtype=torch.float64)
+    out, moved = confine(var, x, anchors, 1e-3, scale)  # type: ignore[arg-type]
+    assert moved.tolist() == [0]
+    # towards (0, 0), to where (x / 10)^2 / 2 = -log(1 - 1e-3)
+    assert out[0].tolist() == pytest.approx([10 * np.sqrt(-2 * np.log(1 - 1e-3)), 0.0], abs=2e-3)
+    out_e, _ = confine(var, x, anchors, 1e-3)  # type: ignore[arg-type]
+    assert (
+        float(out_e[0, 0]) == pytest.approx(2.0) and float(out_e[0, 1]) > 1.0
+    )  # Euclidean: towards (2, 1.5)
+
+
+@pytest.fixture(scope="module")
+def ctx(trained: TrainedDynamics) -> SynthesisContext:
+    return SynthesisContext.for_trained(trained)
+
+
+def test_relocate_remakes_the_pose_and_the_next_input(
+    ctx: SynthesisContext, trained: TrainedDynamics
+) -> None:
+    h = torch.stack([ctx.history(Start(trial=t, phase=0.3)) for t in ("07_04", "07_12")])
+    a = Controller(trained.model, ctx.latent.decoder, h)
+    b = Controller(trained.model, ctx.latent.decoder, h)
+    with pytest.raises(MotionManifoldError, match="no step"):
+        a.relocate(torch.tensor([0]), a.x[:1])
+    a.step(), b.step()
+    # b's second character moved to where a's first is: from then on b steps it as a steps its own
+    b.relocate(torch.tensor([1]), a.x[:1].clone())
+    assert torch.equal(b.x[1], a.x[0])
+    assert torch.allclose(b.pose[1], a.pose[0])
+    # the next input and the newest own-history projection are those of the new state
+    e, gi = b.net.embed(b.x[1:2], b.pose[1:2])
+    assert torch.allclose(b._e[1], e[0])
+    newest = b._window()[-1]  # the own window, oldest first: the step just taken is last
+    assert torch.allclose(newest[1], gi[0]) and not torch.allclose(newest[1], a._window()[-1][1])
+    fa, fb = a.step(), b.step()
+    assert not torch.allclose(fb.latent[1], fa.latent[1])
+    assert torch.allclose(fb.latent[0], fa.latent[0])  # the others are untouched
+
+
+def test_a_confined_synthesis_stays_within_its_limit(ctx: SynthesisContext) -> None:
+    # a latent point far off the paths as the target: followed, it leaves the manifold
+    far = tuple(float(v) for v in ctx.latent.X.max(axis=0) * 3.0)
+    starts = [Start(trial="07_04", phase=0.3)]
+    plan = [[ControlSegment(5, 60, point=far)]]
+    free = synthesize(ctx, starts, plan, SynthesisConfig(frames=80))
+    assert free.off_manifold.any() and free.confined is not None and not free.confined.any()
+    bound = synthesize(ctx, starts, plan, SynthesisConfig(frames=80, confine=0.4))
+    assert bound.confined is not None and bound.confined.any()
+    assert not bound.off_manifold.any()
+    assert float(bound.variance.max()) <= 0.4 * ctx.prior_variance * (1 + 1e-6)
+    # the frames before the first confined one are the unbound synthesis's
+    first = int(np.flatnonzero(bound.confined[0])[0])
+    assert np.allclose(bound.latents[0, :first], free.latents[0, :first])
+    assert not np.allclose(bound.latents[0, first], free.latents[0, first])
+
+
+def test_confine_is_refused_outside_0_1() -> None:
+    with pytest.raises(MotionManifoldError, match="--confine"):
+        SynthesisConfig(confine=1.5)
+    with pytest.raises(MotionManifoldError, match="--confine"):
+        SynthesisConfig(confine=-0.1)

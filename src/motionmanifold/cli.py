@@ -528,8 +528,8 @@ def synthesize(
         f"stride {_fmt(r.stride_length, 2)} m / {_fmt(r.stride_period, 2)} s, "
         f"{r.off_manifold} frames off the manifold, walking for {r.stable_frames} frames, "
         f"foot skating {_fmt(r.foot_skating, 2)}"
-        + (f", {r.confined} frames confined" if synthesis.confine > 0 else "")
         + (f" ({_fmt(r.foot_skating_unlocked, 2)} before the foot lock)" if opts.foot_lock else "")
+        + (f", {r.confined} frames confined" if synthesis.confine > 0 else "")
         + (
             f"; commanded {r.commanded_speed:.2f} m/s at the end, "
             f"walked {r.walked_speed:.2f} m/s over the last 10 s"

@@ -332,6 +332,8 @@ def test_a_confined_crowd_keeps_its_variance_within_the_bound_and_joins_only_its
         bound.join(run.controller(starts=["07_04"]))
     with pytest.raises(mm.MotionManifoldError, match="confine must be in"):
         run.controller(starts=["07_04"], confine=1.5)
+    with pytest.raises(mm.MotionManifoldError, match="confine must be a number"):
+        run.controller(starts=["07_04"], confine="0.4")  # type: ignore[arg-type]
 
 
 def test_a_recording_keeps_what_was_stepped_and_bounds_it(run: mm.Run, tmp_path: Path) -> None:

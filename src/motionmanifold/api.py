@@ -213,12 +213,14 @@ class Run:
             raise MotionManifoldError(f"controller: starts must be strings like '07_04@0.3', got {starts!r}")
         if speed is not None and not isinstance(speed, SpeedConfig):
             raise MotionManifoldError(f"controller: speed must be a SpeedConfig, got {speed!r}")
+        if not _is_real(confine):
+            raise MotionManifoldError(f"controller: confine must be a number in [0, 1], got {confine!r}")
         if not starts:
             raise MotionManifoldError(
                 "controller: starts is empty; give at least one start, e.g. ['07_04@0.3']"
             )
         parsed = [parse_start(s) for s in starts]
-        return Crowd(self, parsed, default, speed, precision, compile, positions, headings, confine)
+        return Crowd(self, parsed, default, speed, precision, compile, positions, headings, float(confine))
 
     def to_motion(
         self, frames: Sequence[Frame], character: int = 0, name: str = "synthesis", foot_lock: bool = False

@@ -72,7 +72,7 @@ def finite_median(values: list[float]) -> float:
 def speed_fields(spec: str) -> tuple[dict[str, object], dict[str, object]]:
     """``--also``'s "warp_window=0.5,blend=nearest,confine=0.45" -> (SpeedConfig fields,
     SynthesisConfig fields): a field of either, numbers where the field holds one."""
-    speed = {f.name: f for f in fields(SpeedConfig) if f.name != "speed"}
+    speed = {f.name: f for f in fields(SpeedConfig)}
     synthesis = {f.name: f for f in fields(SynthesisConfig) if f.name not in ("speed", "heading")}
     out: tuple[dict[str, object], dict[str, object]] = ({}, {})
     for item in spec.split(","):

@@ -102,9 +102,9 @@ def test_a_confined_synthesis_stays_within_its_limit(ctx: SynthesisContext) -> N
     starts = [Start(trial="07_04", phase=0.3)]
     plan = [[ControlSegment(5, 60, point=far)]]
     free = synthesize(ctx, starts, plan, SynthesisConfig(frames=80))
-    assert free.off_manifold.any() and free.confined is not None and not free.confined.any()
+    assert free.off_manifold.any() and not free.confined.any()
     bound = synthesize(ctx, starts, plan, SynthesisConfig(frames=80, confine=0.4))
-    assert bound.confined is not None and bound.confined.any()
+    assert bound.confined.any()
     assert not bound.off_manifold.any()
     assert float(bound.variance.max()) <= 0.4 * ctx.prior_variance * (1 + 1e-6)
     # the frames before the first confined one are the unbound synthesis's

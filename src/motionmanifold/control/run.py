@@ -96,7 +96,7 @@ def synthesize_run(opts: SynthesizeOptions) -> SynthesisReport:
         stable_frames=int(result.stable_frames[0]),
         foot_skating=foot_skating(motion),
         foot_skating_unlocked=unlocked,
-        confined=0 if result.confined is None else int(result.confined[0].sum()),
+        confined=int(result.confined[0].sum()),
     )
     commanded = result.speed_command[0] if result.speed_command is not None else np.full(1, np.nan)
     if np.isfinite(commanded[-1]):
@@ -161,7 +161,7 @@ def record(
             k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in vars(report).items()
         },
         "off_manifold_frames": off.tolist(),
-        "confined_frames": [] if result.confined is None else np.flatnonzero(result.confined[0]).tolist(),
+        "confined_frames": np.flatnonzero(result.confined[0]).tolist(),
         "latents": np.round(result.latents[0], 6).tolist(),
         "variance": np.round(result.variance[0], 8).tolist(),
         "control": result.control[0].tolist(),

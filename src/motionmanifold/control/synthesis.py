@@ -86,12 +86,12 @@ class Synthesis:
     off_manifold: NDArray[np.bool_]
     control: NDArray[np.str_]
     stable_frames: NDArray[np.int64]  # frames before the path froze or left the manifold
+    # (B, T) which frames' states SynthesisConfig.confine moved back within its variance limit
+    confined: NDArray[np.bool_]
     # (B, T) the commanded speed of each frame under a speed target (m/s), NaN elsewhere
     speed_command: Array | None = None
     # (B, T) the goal heading of each frame under a heading target (radians, + left), NaN elsewhere
     heading_command: Array | None = None
-    # (B, T) which frames' states SynthesisConfig.confine moved back within its variance limit
-    confined: NDArray[np.bool_] | None = None
 
     def __len__(self) -> int:
         return int(self.latents.shape[0])
@@ -162,7 +162,7 @@ def synthesize(
     limit = config.off_manifold * ctx.prior_variance if ctx.prior_variance > 0 else np.inf
     st = stability(path, variance, ctx.data_step, limit)
     return Synthesis(
-        x, y, variance, variance > limit, control.astype(str), st.stable_frames, commanded, goals, confined
+        x, y, variance, variance > limit, control.astype(str), st.stable_frames, confined, commanded, goals
     )
 
 

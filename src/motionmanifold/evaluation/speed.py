@@ -109,7 +109,7 @@ class Played:
 
     poses: Array
     off_manifold: NDArray[np.int64]
-    confined: NDArray[np.int64] | None = None
+    confined: NDArray[np.int64]
 
 
 # a controller under test: (starts, schedules, frames) -> what it played
@@ -121,8 +121,11 @@ def dyn_synthesizer(ctx: SynthesisContext, config: SynthesisConfig) -> Synthesiz
 
     def run(starts: Sequence[Start], schedules: Sequence[Sequence[ControlSegment]], frames: int) -> Played:
         syn = synthesize(ctx, starts, schedules, replace(config, frames=frames))
-        confined = None if syn.confined is None else syn.confined.sum(axis=1).astype(np.int64)
-        return Played(syn.poses, syn.off_manifold.sum(axis=1).astype(np.int64), confined)
+        return Played(
+            syn.poses,
+            syn.off_manifold.sum(axis=1).astype(np.int64),
+            syn.confined.sum(axis=1).astype(np.int64),
+        )
 
     return run
 
@@ -133,7 +136,8 @@ def matching_synthesizer(frames: PoseFrames, cfg: MatchingConfig) -> Synthesizer
 
     def run(starts: Sequence[Start], schedules: Sequence[Sequence[ControlSegment]], length: int) -> Played:
         poses, _ = match_schedules(frames, starts, schedules, length, cfg, db)
-        return Played(poses, np.zeros(len(starts), dtype=np.int64))
+        none = np.zeros(len(starts), dtype=np.int64)
+        return Played(poses, none, none)
 
     return run
 
@@ -176,7 +180,7 @@ def held_speeds(
                 jerk=mean_jerk(tail_motion),
                 skating_locked=foot_skating(locked),
                 modulation=speed_modulation(tail_motion),
-                confined=0 if played.confined is None else int(played.confined[b]),
+                confined=int(played.confined[b]),
             )
         )
     return out

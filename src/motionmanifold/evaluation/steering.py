@@ -223,7 +223,7 @@ def own_gait(
         s = synthesize(ctx, chunk, [[] for _ in chunk], cfg)
         finite &= bool(np.isfinite(s.poses).all())
         off += [int(o.sum()) for o in s.off_manifold]
-        confined += 0 if s.confined is None else int(s.confined.sum())
+        confined += int(s.confined.sum())
         tails += [GaitSample.of(m.slice(frames - tail, frames)) for m in _motions(ctx, s.poses)]
     return OwnGait(initial, real.speeds[initial], tuple(tails), np.array(off), finite, confined)
 
@@ -297,7 +297,7 @@ def held_control(
             confine=confine,
         )
         s = synthesize(ctx, starts, schedules, cfg)
-        confined += 0 if s.confined is None else int(s.confined.sum())
+        confined += int(s.confined.sum())
         for (_, q), m, o, y in zip(chunk, _motions(ctx, s.poses), s.off_manifold, s.poses, strict=True):
             v = window_speed(m, window)
             target = float(real.speeds[q])

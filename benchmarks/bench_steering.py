@@ -47,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
+from motionmanifold.control.confidence import confine_for
 from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.schedule import ControlSegment, Start
 from motionmanifold.control.speed import SpeedConfig
@@ -196,7 +197,10 @@ def main() -> None:
     )
     ap.add_argument("--stall-pull", type=float, default=SpeedConfig.stall_pull, help="SpeedConfig's")
     ap.add_argument(
-        "--confine", type=float, default=SynthesisConfig.confine, help="SynthesisConfig's (0: off)"
+        "--confine",
+        type=float,
+        default=SynthesisConfig.confine,
+        help="SynthesisConfig's (0: off; default: the recipe's, 0.45 under the tracking recipe)",
     )
     args = ap.parse_args()
     speed = SpeedConfig(
@@ -249,7 +253,8 @@ def main() -> None:
         gain += f", own warp {args.own_warp:g}" if args.own_warp else ""
         gain += f", pace {args.pace:g}" if args.pace else ""
         gain += f", cadence gain {args.cadence:g}" if args.cadence else ""
-        gain += f", confine {args.confine:g}" if args.confine else ""
+        bound = confine_for(args.confine, rule)
+        gain += f", confine {bound:g}" if bound else ""
         print(f"\n== {variant}, recipe {recipe}, track rule {rule}{gain} ({len(trained.log)} epochs)")
         if "own" not in args.skip:
             for default in ("own", "hold"):

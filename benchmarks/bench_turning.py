@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from motionmanifold.control.confidence import confine_for
 from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.heading import HeadingConfig
 from motionmanifold.control.speed import BLENDS, SpeedConfig
@@ -76,7 +77,10 @@ def main() -> None:
     ap.add_argument("--cadence", type=float, default=SpeedConfig.cadence, help="SpeedConfig.cadence")
     ap.add_argument("--blend", default=SpeedConfig.blend, choices=list(BLENDS), help="SpeedConfig.blend")
     ap.add_argument(
-        "--confine", type=float, default=SynthesisConfig.confine, help="SynthesisConfig.confine (0: off)"
+        "--confine",
+        type=float,
+        default=SynthesisConfig.confine,
+        help="SynthesisConfig.confine (0: off; default: the recipe's, 0.45 under the tracking recipe)",
     )
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -104,7 +108,7 @@ def main() -> None:
     )
     print(
         f"run {args.run} ({args.variant}, {args.recipe}); {heading}; {config.speed}; "
-        f"confine {config.confine:g}"
+        f"confine {confine_for(config.confine, args.recipe):g}"
     )
 
     real = real_turns(ctx)

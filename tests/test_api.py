@@ -319,7 +319,10 @@ def test_the_variance_is_the_decoders_and_lower_on_the_data(run: mm.Run) -> None
 
 def test_a_confined_crowd_keeps_its_variance_within_the_bound_and_joins_only_its_like(run: mm.Run) -> None:
     far = [[float(v) for v in run.ctx.latent.X.max(axis=0) * 3]]
-    free, bound = run.controller(starts=["07_04@0.3"]), run.controller(starts=["07_04@0.3"], confine=0.4)
+    free, bound = (
+        run.controller(starts=["07_04@0.3"], confine=0),
+        run.controller(starts=["07_04@0.3"], confine=0.4),
+    )
     free.set_target(far)
     bound.set_target(far)
     v_free = np.array([free.step().variance[0] for _ in range(40)])
@@ -330,6 +333,11 @@ def test_a_confined_crowd_keeps_its_variance_within_the_bound_and_joins_only_its
     assert bound.driver.confine_limit == pytest.approx(0.4 * run.prior_variance)
     with pytest.raises(mm.MotionManifoldError, match="confine"):
         bound.join(run.controller(starts=["07_04"]))
+    # by default the tracking recipe's bound, 0.45: a default crowd joins one that asks for it
+    default = run.controller(starts=["07_04"])
+    assert default.driver.confine_limit == pytest.approx(0.45 * run.prior_variance)
+    default.join(run.controller(starts=["07_12"], confine=0.45))
+    assert default.batch == 2
     with pytest.raises(mm.MotionManifoldError, match="confine must be in"):
         run.controller(starts=["07_04"], confine=1.5)
     with pytest.raises(mm.MotionManifoldError, match="confine must be a number"):

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from .control.confidence import confine_for
 from .control.context import SynthesisContext
 from .control.driver import (
     Command,
@@ -197,7 +198,7 @@ class Run:
         compile: bool = False,
         positions: Sequence[Sequence[float]] | None = None,
         headings: Sequence[float] | None = None,
-        confine: float = 0.0,
+        confine: float | None = None,
     ) -> Crowd:
         """B characters, one per start (``TRIAL@PHASE``, ``TRIAL`` or a latent point ``x1,x2,...``),
         all under default control until commanded. ``default``: "own" (the paper's: a character's
@@ -206,21 +207,23 @@ class Run:
         on the ground (default: all at the origin, facing +z). ``speed`` tunes the speed governor,
         ``precision`` "float32" decodes faster, ``compile`` runs the step through torch.compile
         (see control.controller.Controller); ``confine`` > 0 keeps every new latent state's GP
-        variance within that fraction of the prior variance (``synthesize --confine``)."""
+        variance within that fraction of the prior variance (``synthesize --confine``; 0: off,
+        None: 0.45 under the tracking recipe, off under the paper's)."""
         if isinstance(starts, str):
             starts = [starts]
         if not all(isinstance(s, str) for s in starts):
             raise MotionManifoldError(f"controller: starts must be strings like '07_04@0.3', got {starts!r}")
         if speed is not None and not isinstance(speed, SpeedConfig):
             raise MotionManifoldError(f"controller: speed must be a SpeedConfig, got {speed!r}")
-        if not _is_real(confine):
+        if confine is not None and not _is_real(confine):
             raise MotionManifoldError(f"controller: confine must be a number in [0, 1], got {confine!r}")
         if not starts:
             raise MotionManifoldError(
                 "controller: starts is empty; give at least one start, e.g. ['07_04@0.3']"
             )
         parsed = [parse_start(s) for s in starts]
-        return Crowd(self, parsed, default, speed, precision, compile, positions, headings, float(confine))
+        bound = None if confine is None else float(confine)
+        return Crowd(self, parsed, default, speed, precision, compile, positions, headings, bound)
 
     def to_motion(
         self, frames: Sequence[Frame], character: int = 0, name: str = "synthesis", foot_lock: bool = False
@@ -263,7 +266,7 @@ class Crowd:
         compile: bool,
         positions: Sequence[Sequence[float]] | None = None,
         headings: Sequence[float] | None = None,
-        confine: float = 0.0,
+        confine: float | None = None,
     ) -> None:
         ctx = run.ctx
         for s in starts:
@@ -276,8 +279,8 @@ class Crowd:
                     f"controller: a latent start needs {ctx.latent.dim} values, got {len(s.point)}"
                 )
         self._run = run
-        # what add() starts characters with
-        self._options = (default, speed, precision, compile, confine)
+        # what add() starts characters with (the bound resolved: a crowd joins its like)
+        self._options = (default, speed, precision, compile, confine_for(confine, ctx.recipe))
         history = torch.stack([ctx.history(s) for s in starts])
         B = len(starts)
         self._heading = np.zeros(B) if headings is None else _placement(headings, B, 1, "headings")[:, 0]

@@ -470,8 +470,8 @@ def synthesize(
         float | None,
         typer.Option(
             help="Beyond the paper: move each new latent state whose GP variance is above CONFINE times "
-            "the prior variance back towards the nearest training latent until it is not (0: off, "
-            "the default).",
+            "the prior variance back towards the nearest training latent until it is not (0: off; "
+            "default 0.45 under the tracking recipe, off under the paper's).",
         ),
     ] = None,
     foot_lock: Annotated[
@@ -529,7 +529,7 @@ def synthesize(
         f"{r.off_manifold} frames off the manifold, walking for {r.stable_frames} frames, "
         f"foot skating {_fmt(r.foot_skating, 2)}"
         + (f" ({_fmt(r.foot_skating_unlocked, 2)} before the foot lock)" if opts.foot_lock else "")
-        + (f", {r.confined} frames confined" if synthesis.confine > 0 else "")
+        + (f", {r.confined} frames confined" if r.confine > 0 else "")
         + (
             f"; commanded {r.commanded_speed:.2f} m/s at the end, "
             f"walked {r.walked_speed:.2f} m/s over the last 10 s"

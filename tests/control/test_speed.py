@@ -212,7 +212,8 @@ def test_the_top_pull_reaches_the_controller_only_while_the_governor_is_at_the_t
     pull to the fastest trial's next row; a command inside the range gets none."""
     ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
     hist = torch.cat([ctx.history(Start("07_04", 0.3))[None]] * 2)
-    driver = Driver(ctx, hist, speed=SpeedConfig(top_pull=1.0, warp=0.0))  # no warp's pull to x_t
+    # no warp's pull to x_t, and no stall pull (the tiny model stalls on one trial's window)
+    driver = Driver(ctx, hist, speed=SpeedConfig(top_pull=1.0, warp=0.0, stall_pull=0.0))
     seen: list[torch.Tensor] = []
     step = driver.controller.step
 

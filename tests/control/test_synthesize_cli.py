@@ -122,7 +122,7 @@ def test_synthesize_confined_keeps_every_frame_on_the_manifold_and_says_so(
     far = ",".join(f"{v:.3f}" for v in load_manifold(trained_run / "manifold.npz").X.max(axis=0) * 3)
     base = ["synthesize", str(trained_run), "--start", "07_04@0.3", "--frames", "90",
             "--control", f"10:{far}+60", "-o", str(bvh)]  # fmt: skip
-    free = cli(*base)
+    free = cli(*base, "--confine", "0")
     assert free.returncode == 0, free.stderr
     assert "frames confined" not in free.stdout
     assert int(re.search(r"(\d+) frames off the manifold", free.stdout)[1]) > 0  # type: ignore[index]
@@ -133,6 +133,14 @@ def test_synthesize_confined_keeps_every_frame_on_the_manifold_and_says_so(
     record = json.loads(js.read_text())
     assert confined > 0 and len(record["confined_frames"]) == confined
     assert record["off_manifold_frames"] == [] and record["config"]["confine"] == 0.4
+    # by default: bound at 0.45 under the tracking recipe, off under the paper's (Algorithm 1)
+    r = cli(*base, "--json", str(js))
+    assert r.returncode == 0, r.stderr
+    assert "0 frames off the manifold" in r.stdout and "frames confined" in r.stdout
+    assert json.loads(js.read_text())["config"]["confine"] == 0.45
+    paper = cli(*base, "--recipe", "paper", "--json", str(js))
+    assert paper.returncode == 0, paper.stderr
+    assert "frames confined" not in paper.stdout and json.loads(js.read_text())["config"]["confine"] == 0
 
 
 @pytest.mark.parametrize(
@@ -211,10 +219,12 @@ def test_bad_runs_are_one_line_errors(trained_run: Path, tmp_path: Path) -> None
 
 def test_synthesize_and_figures_under_heading_commands(turning_run: Path, tmp_path: Path) -> None:
     bvh, js = tmp_path / "turn.bvh", tmp_path / "turn.json"
+    # the bound off: the goal at frame 40 is checked against the start's heading, which the tiny
+    # model's confined path (pulled towards turning trials' latents) does not keep for 30 frames
     r = cli(
         "synthesize", str(turning_run), "--start", "16_16@0.3", "--frames", "200",
         "--control", "30:speed=1.2,turn=90", "--control", "150:heading=-45",
-        "-o", str(bvh), "--json", str(js),
+        "-o", str(bvh), "--json", str(js), "--confine", "0",
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert re.search(r"heading [+-]\d+ deg over the last 0.5 s, commanded -45", r.stdout), r.stdout

@@ -19,6 +19,21 @@ import torch
 
 BISECTIONS = 12  # the segment is halved this often: the state lands within 1/4096 of it from the limit
 
+# the limit (a fraction of the prior variance) where none is asked for: on under the tracking
+# recipe, off under the paper's, whose Algorithm 1 stays as published. Below the off-manifold
+# fraction (0.5), so no frame leaves the manifold; a tighter limit costs the gait (subject 07's
+# --acceleration 1e5 manifold, one trial's window: stride and cadence within 10% at 38 held speeds
+# 38/38 at 0.45, 34/38 at 0.4, 35/38 at 0.3; benchmarks/bench_speed.py --also confine=F). "The
+# recipe" is the synthesis context's (SynthesisContext.recipe)
+TRACKING_CONFINE = 0.45
+
+
+def confine_for(confine: float | None, recipe: str) -> float:
+    """The limit a synthesis runs under: ``confine`` as given, or for None the recipe's default."""
+    if confine is not None:
+        return confine
+    return TRACKING_CONFINE if recipe == "tracking" else 0.0
+
 
 def confine(
     variance: Callable[[torch.Tensor], torch.Tensor],

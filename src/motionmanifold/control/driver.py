@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from ..errors import MotionManifoldError
 from ..features.pose import FORWARD, LATERAL, YAW_RATE
 from .cadence import PhaseMeter, StrideRates, cadence_update
-from .confidence import confine
+from .confidence import confine, confine_for
 from .context import SynthesisContext
 from .controller import ControlContext, Controller, Frame
 from .heading import HeadingConfig, HeadingTarget, steer, wrap, wrapped_degrees
@@ -125,7 +125,7 @@ class Driver:
         start_tracks: Sequence[int | None] | None = None,
         heading: HeadingConfig | None = None,
         headings: Sequence[float] | None = None,
-        confine: float = 0.0,
+        confine: float | None = None,
     ) -> None:
         """``history`` (B, n, d): each character's n latest latent states. ``default``: what None
         means, "own" or "hold" (see the module); ``start_tracks`` (B,): the track each character
@@ -133,7 +133,8 @@ class Driver:
         ``headings`` (B,): the characters' start headings (radians, default 0), what absolute
         heading commands are measured against. ``confine``: each new state whose GP variance is
         above this fraction of the prior variance is moved back towards the nearest training
-        latent until it is not (see :mod:`.confidence`; 0 is off)."""
+        latent until it is not (see :mod:`.confidence`; 0 is off, None the recipe's default:
+        0.45 under the tracking recipe, off under the paper's)."""
         if not 0.0 <= track_gain <= 1.0:
             raise MotionManifoldError(f"track gain must be in [0, 1], got {track_gain}")
         if default not in ("own", "hold"):
@@ -202,6 +203,7 @@ class Driver:
         # the governor's blend speed at the last step (NaN for characters not under a speed command)
         self.blend_speed = np.full(B, np.nan)
         self.default = default
+        confine = confine_for(confine, ctx.recipe)
         if not (math.isfinite(confine) and 0.0 <= confine <= 1.0):
             raise MotionManifoldError(f"confine must be in [0, 1] (0: off), got {confine}")
         # the largest GP variance a new state keeps (0: no bound; a decoder without confidence,

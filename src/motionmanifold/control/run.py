@@ -16,6 +16,7 @@ from ..features.footlock import FootLockConfig, foot_lock
 from ..fileio import atomic_write_json
 from ..mocap.bvh import write_bvh
 from ..provenance import provenance
+from .confidence import confine_for
 from .context import SynthesisContext
 from .schedule import ControlSegment, Start, is_file_target
 from .synthesis import Synthesis, SynthesisConfig, synthesize, to_motion
@@ -60,6 +61,7 @@ class SynthesisReport:
     foot_skating: float = float("nan")
     foot_skating_unlocked: float = float("nan")
     confined: int = 0  # frames whose state --confine moved back within its variance limit
+    confine: float = 0.0  # the limit it ran under (a fraction of the prior variance; 0: off)
 
 
 def synthesize_run(opts: SynthesizeOptions) -> SynthesisReport:
@@ -97,6 +99,7 @@ def synthesize_run(opts: SynthesizeOptions) -> SynthesisReport:
         foot_skating=foot_skating(motion),
         foot_skating_unlocked=unlocked,
         confined=int(result.confined[0].sum()),
+        confine=confine_for(opts.synthesis.confine, ctx.recipe),
     )
     commanded = result.speed_command[0] if result.speed_command is not None else np.full(1, np.nan)
     if np.isfinite(commanded[-1]):
@@ -152,7 +155,7 @@ def record(
             "frames": opts.synthesis.frames,
             "reset_every": opts.synthesis.reset_every,
             "default": opts.synthesis.default,
-            "confine": opts.synthesis.confine,
+            "confine": report.confine,
             "variant": opts.variant,
             "recipe": opts.recipe,
             "foot_lock": None if opts.foot_lock is None else vars(opts.foot_lock),

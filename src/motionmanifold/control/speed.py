@@ -62,8 +62,12 @@ class SpeedConfig:
     # states), their Psi input "projections" (no decoding: cheaper, not the same function), or
     # "nearest": no blend, the window of the trial nearer the blend speed alone (its states lie
     # on that trial's path, where a mean of two trials' states lies between the paths); the warp
-    # then covers the speed between the two trials
-    blend: str = "states"
+    # then covers the speed between the two trials. "nearest" with the confidence bound
+    # (SynthesisConfig.confine) against "states" alone, subject 07's 38 held speeds
+    # (bench_speed.py): settled within 1.5 s 37/38 against 30/38, locked foot skating within the
+    # real trials' most 34/38 against 26/38, no frame off the manifold against 332, ramps' RMS
+    # 0.105 against 0.095 m/s (the README's "Between the trials")
+    blend: str = "nearest"
     # like SynthesisConfig.track_gain for a trial: each new state moves this fraction of the way
     # to the blend of the two windows' next rows (0: DYN alone)
     pull: float = 0.0

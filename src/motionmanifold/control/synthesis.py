@@ -56,10 +56,11 @@ class SynthesisConfig:
     heading: HeadingConfig = field(default_factory=HeadingConfig)  # how heading targets turn
     # beyond the paper: each new state whose GP variance is above this fraction of the prior
     # variance is moved back towards the nearest training latent until it is not (the least move
-    # along that line; control/confidence.py); 0 is off. Below off_manifold, it keeps every frame
-    # on the manifold by construction: what it costs the gait is measured apart
+    # along that line; control/confidence.py); 0 is off, None the recipe's default (0.45 under the
+    # tracking recipe, off under the paper's: confidence.TRACKING_CONFINE). Below off_manifold, it
+    # keeps every frame on the manifold by construction: what it costs the gait is measured apart
     # (bench_speed.py --also confine=F, bench_steering.py --confine F)
-    confine: float = 0.0
+    confine: float | None = None
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.track_gain <= 1.0:
@@ -70,7 +71,7 @@ class SynthesisConfig:
             raise MotionManifoldError(f"--default must be own or hold, got {self.default!r}")
         if not 0.0 < self.off_manifold <= 1.0:
             raise MotionManifoldError(f"off-manifold fraction must be in (0, 1], got {self.off_manifold}")
-        if not 0.0 <= self.confine <= 1.0:
+        if self.confine is not None and not 0.0 <= self.confine <= 1.0:
             raise MotionManifoldError(f"--confine must be in [0, 1] (0: off), got {self.confine}")
 
 

@@ -42,7 +42,7 @@ class StabilizationConfig:
     # how the characters are governed; beyond the paper, under the tracking recipe, its own_warp
     # keeps the start trial's speed by the time warp
     speed: SpeedConfig = field(default_factory=SpeedConfig)
-    confine: float = SynthesisConfig.confine  # beyond the paper (control/confidence.py)
+    confine: float | None = SynthesisConfig.confine  # beyond the paper (control/confidence.py)
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,7 @@ class TransitionConfig:
     seed: int = 0
     reset_every: int = SynthesisConfig.reset_every
     track_gain: float = SynthesisConfig.track_gain
-    confine: float = SynthesisConfig.confine  # beyond the paper (control/confidence.py)
+    confine: float | None = SynthesisConfig.confine  # beyond the paper (control/confidence.py)
     # beyond the paper, under the tracking recipe: the followed trial's speed kept by the time warp
     # (track_warp), and the target's after it, under default control (own_warp)
     speed: SpeedConfig = field(default_factory=SpeedConfig)

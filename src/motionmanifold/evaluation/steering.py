@@ -204,7 +204,7 @@ def own_gait(
     batch: int = 36,
     track_gain: float = 0.0,
     speed: SpeedConfig | None = None,
-    confine: float = 0.0,
+    confine: float | None = None,
 ) -> OwnGait:
     """Every trial x ``phases`` random phases, ``frames`` frames under default control."""
     rng = np.random.default_rng(seed)
@@ -271,7 +271,7 @@ def held_control(
     pairs: Sequence[tuple[int, int]] | None = None,
     track_gain: float = 0.0,
     speed: SpeedConfig | None = None,
-    confine: float = 0.0,
+    confine: float | None = None,
 ) -> HeldControl:
     """Every ordered pair (p, q), p != q (or ``pairs``), from a random phase of p: default control
     until ``switch``, q for ``hold`` frames, then ``release`` frames of default control."""

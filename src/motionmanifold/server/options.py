@@ -28,6 +28,11 @@ class ServerOptions:
     # their projections costs 43% less per character than re-embedding blended states, holds
     # speeds as well and ramps a little worse (benchmarks/bench_speed.py --blend; README)
     blend: str = "projections"
+    # the confidence bound (control.synthesis.SynthesisConfig.confine), off here though on by
+    # default elsewhere under the tracking recipe: it adds a GP variance per character and step
+    # (0.81 -> 1.29 ms per frame per character under speed commands, benchmarks/bench_speed.py),
+    # and 50 clients are at the 60 Hz limit without it (README, bench_serve.py)
+    confine: float = 0.0
     threads: int = 1  # torch's: the event loop needs the other core (benchmarks/bench_serve.py)
     device: str = "cpu"
     recipe: str = "tracking"  # the trained recipe the characters are driven by

@@ -374,6 +374,7 @@ class Stage:
             precision=opts.precision,
             positions=[position],
             headings=[heading],
+            confine=opts.confine,
         )
         character = session.next_id
         session.next_id += 1

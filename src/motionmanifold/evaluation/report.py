@@ -165,8 +165,10 @@ def write_report(
             "",
             f"A commanded speed every {sp.step:g} m/s inside the trials' range, from the slowest and the "
             f"fastest trial, held from frame {sp.switch} for {sp.frames - sp.switch} frames "
-            "(`--control 300:speed=V`: the two bracketing trials' control windows blended, under a "
-            f"governor on the walked speed; control/speed.py). Error: the mean forward speed of the last "
+            "(`--control 300:speed=V` with the defaults: the control window of the bracketing trial "
+            "nearer the governor's blend speed, time-warped to the command, under a governor on the "
+            "walked speed, and under the tracking recipe the confidence bound; control/speed.py). "
+            "Error: the mean forward speed of the last "
             f"{sp.tail} frames against the command. Settled: the trailing 1-s speed within 0.1 m/s of the "
             "command from then on. Gait: stride and cadence within 10% of the real trials' "
             "speed-stride and speed-cadence lines at the command. Ramps 1.0 -> 1.8 -> 1.0 m/s over 4 s: "

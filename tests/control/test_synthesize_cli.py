@@ -220,7 +220,8 @@ def test_bad_runs_are_one_line_errors(trained_run: Path, tmp_path: Path) -> None
 def test_synthesize_and_figures_under_heading_commands(turning_run: Path, tmp_path: Path) -> None:
     bvh, js = tmp_path / "turn.bvh", tmp_path / "turn.json"
     # the bound off: the goal at frame 40 is checked against the start's heading, which the tiny
-    # model's confined path (pulled towards turning trials' latents) does not keep for 30 frames
+    # model's confined path does not keep for 30 frames (with the bound its goal came out 2.44 rad,
+    # so the heading at frame 30 was about 0.86 rad; why the bound turns it was not looked into)
     r = cli(
         "synthesize", str(turning_run), "--start", "16_16@0.3", "--frames", "200",
         "--control", "30:speed=1.2,turn=90", "--control", "150:heading=-45",

@@ -466,6 +466,14 @@ def synthesize(
             "warp covers the rest).",
         ),
     ] = SpeedConfig.blend,
+    stay: Annotated[
+        float,
+        typer.Option(
+            help="Beyond the paper, with --blend nearest: keep following the trial a speed-commanded "
+            "character follows while the speed is within STAY (a fraction) of that trial's, instead "
+            "of changing trials at every midpoint between two trials' speeds (0: off).",
+        ),
+    ] = SpeedConfig.stay,
     confine: Annotated[
         float | None,
         typer.Option(
@@ -503,6 +511,7 @@ def synthesize(
             pace=pace,
             cadence=cadence,
             blend=blend,
+            stay=stay,
         ),
     )
     if reset_every is not None:

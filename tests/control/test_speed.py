@@ -155,6 +155,45 @@ def test_speed_control_states_blend_the_bracketing_trials_windows(
     assert np.isfinite(driver.walked_speed()).all()
 
 
+def test_stay_keeps_the_trial_followed_while_the_blend_speed_is_within_its_reach(
+    trained: TrainedDynamics,
+) -> None:
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    s, t = ctx.speeds.speeds, ctx.speeds.tracks
+    stay = 0.45
+    past = s[0] + 0.6 * (s[1] - s[0])  # past the midpoint: the second trial is the nearer
+    assert s[1] - s[0] > 0 and past - s[0] <= stay * past and s[-1] - s[0] > stay * s[-1]
+    start = ctx.history(Start("07_04", 0.3))[None]
+    with pytest.raises(MotionManifoldError, match="stay"):
+        SpeedConfig(stay=0.5)
+    for reach, then in ((0.0, t[1]), (stay, t[0])):
+        driver = Driver(ctx, start, speed=SpeedConfig(feedback=False, stay=reach))
+        seen: list[torch.Tensor] = []
+        original = driver.controller.step
+
+        def step(target=None, mask=None, pull=None, seen=seen, original=original):  # type: ignore[no-untyped-def]
+            seen.append(target.states.clone())
+            return original(target, mask, pull)
+
+        driver.controller.step = step  # type: ignore[method-assign]
+        followed = []
+        for speed in (s[0], past, s[-1]):  # speed to speed: the same command kind throughout
+            driver.command(0, SpeedCommand(SpeedTarget.hold(speed), f"speed={speed}"))
+            x = driver.controller.x.clone()
+            driver.step()
+            followed.append(int(driver._lead[0]))
+            row = int(ctx.tracks.align(x, torch.as_tensor([followed[-1]]), ctx.track_X)[0])
+            assert torch.allclose(seen[-1][0], ctx.track_X[ctx.tracks.history[row]], atol=1e-6)
+        assert followed == [t[0], then, t[-1]]  # beyond the reach: the nearer trial
+    driver.command(0, SpeedCommand(SpeedTarget.hold(s[0]), "first"))
+    driver.step()
+    driver.command(0, TrackCommand(t[-1], "last"))
+    driver.step()
+    driver.command(0, SpeedCommand(SpeedTarget.hold(past), "after a trial"))
+    driver.step()
+    assert driver._lead[0] == t[1]  # after other control the nearer trial again, not the one before
+
+
 def test_synthesis_under_speed_commands_labels_holds_and_refuses(trained: TrainedDynamics) -> None:
     ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
     mid = round((ctx.speeds.low + ctx.speeds.high) / 2, 2)

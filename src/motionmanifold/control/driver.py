@@ -105,6 +105,7 @@ class Driver:
         "_cruise",
         "_turn_row",
         "_stall",
+        "_lead",
         "kept_speed",
         "own_step",
         "cadence_log",
@@ -200,6 +201,8 @@ class Driver:
         self._turn_row = np.full(B, -1, dtype=np.int64)  # the last row of its turn window, -1: none yet
         self._stall = np.zeros(B, dtype=np.int64)  # steps that row has not moved on
         self._cruise = np.full(B, np.nan)  # a heading command's speed when it commands none
+        # the trial a speed-commanded character followed at the last step ("nearest"), -1: none
+        self._lead = np.full(B, -1, dtype=np.int64)
         # the governor's blend speed at the last step (NaN for characters not under a speed command)
         self.blend_speed = np.full(B, np.nan)
         self.default = default
@@ -350,6 +353,7 @@ class Driver:
             old, SpeedCommand | HeadingCommand
         ):
             self.governor.reset(np.asarray([b]))
+            self._lead[b] = -1
         if isinstance(cmd, HeadingCommand):
             if speed is None:  # the speed walked now, within the range speed control can hold
                 walked = float(self.walked.mean()[b])
@@ -836,6 +840,9 @@ class Driver:
         slow, fast, w = ctx.speeds.bracket(blend)
         if self.speed.blend == "nearest":
             w = np.where(w >= 0.5, 1.0, 0.0)
+            if self.speed.stay > 0:
+                slow, fast, w = self._stay(chars, blend, slow, fast, w)
+            self._lead[chars] = np.where(w >= 0.5, fast, slow)
         xc = x[torch.as_tensor(chars, device=ctx.device)]
         both = torch.as_tensor(np.stack([slow, fast]), device=ctx.device)
         rows = list(ctx.tracks.align(xc, both, ctx.track_X).cpu().numpy())
@@ -869,6 +876,29 @@ class Driver:
                 at = torch.as_tensor(stalled, device=ctx.device)
                 goal[at] = torch.where(fast_lead, nxt[1][at], nxt[0][at])
         return ControlContext(states, projected), goal, gains, rate
+
+    def _stay(
+        self,
+        chars: NDArray[np.int64],
+        blend: NDArray[np.float64],
+        slow: NDArray[np.int64],
+        fast: NDArray[np.int64],
+        w: NDArray[np.float64],
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+        """SpeedConfig.stay: where the trial a character followed at the last step is within
+        ``stay`` of its blend speed, that trial (in the bracket's place on its side) alone."""
+        sm = self.ctx.speeds
+        speed_of = np.full(max(sm.tracks) + 1, np.nan)
+        speed_of[list(sm.tracks)] = sm.speeds
+        lead = self._lead[chars]
+        lead_speed = np.where(lead >= 0, speed_of[np.maximum(lead, 0)], np.nan)
+        keep = np.abs(lead_speed - blend) <= self.speed.stay * blend  # False for NaN
+        below = keep & (lead_speed <= blend)
+        above = keep & ~below
+        slow, fast, w = slow.copy(), fast.copy(), w.copy()
+        slow[below], w[below] = lead[below], 0.0
+        fast[above], w[above] = lead[above], 1.0
+        return slow, fast, w
 
     def _track_rows(
         self, x: torch.Tensor, chars: Sequence[int], track: NDArray[np.int64]

@@ -68,6 +68,14 @@ class SpeedConfig:
     # real trials' most 34/38 against 26/38, no frame off the manifold against 332, ramps' RMS
     # 0.105 against 0.095 m/s (the README's "Between the trials")
     blend: str = "nearest"
+    # "nearest" only: a character keeps the trial it follows while the blend speed is within this
+    # fraction of that trial's speed (hysteresis; the warp covers the difference), instead of
+    # changing trials at every midpoint between two trials' speeds; 0 is off. On subject 07
+    # (bench_speed.py --also stay=0.1) the ramps' lagged RMS 0.087-0.092 against 0.081-0.103 m/s
+    # and stride and cadence within 10% at 38 of 38 held speeds against 32, but the locked feet
+    # within the real trials' most at 31 against 35 and settling within 1.5 s 32 against 33: a
+    # trade, hence off (README, "Between the trials")
+    stay: float = 0.0
     # like SynthesisConfig.track_gain for a trial: each new state moves this fraction of the way
     # to the blend of the two windows' next rows (0: DYN alone)
     pull: float = 0.0
@@ -134,6 +142,8 @@ class SpeedConfig:
             raise MotionManifoldError(f"speed window must be > 0 s, got {self.window}")
         if self.blend not in BLENDS:
             raise MotionManifoldError(f"speed blend must be one of {', '.join(BLENDS)}, got {self.blend!r}")
+        if not (math.isfinite(self.stay) and 0.0 <= self.stay < 0.5):
+            raise MotionManifoldError(f"speed stay must be in [0, 0.5), got {self.stay}")
         if not 0.0 <= self.pull <= 1.0:
             raise MotionManifoldError(f"speed pull must be in [0, 1], got {self.pull}")
         if not 0.0 <= self.top_pull <= 1.0:

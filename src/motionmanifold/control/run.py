@@ -4,7 +4,7 @@ a GIF/MP4 animation and a JSON record of the latent path, its GP variance and th
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -156,6 +156,12 @@ def record(
             "reset_every": opts.synthesis.reset_every,
             "default": opts.synthesis.default,
             "confine": report.confine,
+            "off_manifold": opts.synthesis.off_manifold,
+            "track_gain": opts.synthesis.track_gain,
+            # how speed and heading commands were governed (warps, blend, stay, ...): with the
+            # rest, what reproduces this synthesis
+            "speed": asdict(opts.synthesis.speed),
+            "heading": asdict(opts.synthesis.heading),
             "variant": opts.variant,
             "recipe": opts.recipe,
             "foot_lock": None if opts.foot_lock is None else vars(opts.foot_lock),

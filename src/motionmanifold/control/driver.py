@@ -887,11 +887,9 @@ class Driver:
     ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
         """SpeedConfig.stay: where the trial a character followed at the last step is within
         ``stay`` of its blend speed, that trial (in the bracket's place on its side) alone."""
-        sm = self.ctx.speeds
-        speed_of = np.full(max(sm.tracks) + 1, np.nan)
-        speed_of[list(sm.tracks)] = sm.speeds
         lead = self._lead[chars]
-        lead_speed = np.where(lead >= 0, speed_of[np.maximum(lead, 0)], np.nan)
+        speeds = np.asarray(self.ctx.track_speeds)  # the speed map's speeds, by track
+        lead_speed = np.where(lead >= 0, speeds[np.maximum(lead, 0)], np.nan)
         keep = np.abs(lead_speed - blend) <= self.speed.stay * blend  # False for NaN
         below = keep & (lead_speed <= blend)
         above = keep & ~below

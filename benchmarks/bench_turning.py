@@ -4,7 +4,7 @@ hold, and do walk <-> run speed changes work?
     python benchmarks/bench_turning.py RUN [--recipe tracking] [--variant full] [--seconds 60]
         [--speeds 1.0 1.6 2.2] [--lead 0.3] [--engage 10] [--sharp 60] [--pull P] [--veer-pull P] [--ahead 1]
         [--figures DIR]
-        [--skip-held] [--top-pull P] [--cadence G] [--blend states|nearest] [--confine F]
+        [--skip-held] [--decoded-yaw] [--top-pull P] [--cadence G] [--blend states|nearest] [--confine F]
 
 RUN holds a fitted manifold of subject 16 (or any data with turning trials) and a trained DYN.
 Printed (aims of the issue "Beyond straight walking" in brackets):
@@ -71,6 +71,11 @@ def main() -> None:
     ap.add_argument("--skip-held", action="store_true")
     ap.add_argument("--choose", default=HeadingConfig.choose, choices=["speed", "turn"])
     ap.add_argument("--band", type=float, default=HeadingConfig.band)
+    ap.add_argument(
+        "--decoded-yaw",
+        action="store_true",
+        help="HeadingConfig(data_yaw=False): a followed turn turns with the GP mean's yaw (the old default)",
+    )
     ap.add_argument("--top-pull", type=float, default=SpeedConfig.top_pull)
     ap.add_argument("--warp", type=float, default=SpeedConfig.warp, help="SpeedConfig.warp")
     ap.add_argument("--track-warp", type=float, default=SpeedConfig.track_warp, help="SpeedConfig.track_warp")
@@ -94,6 +99,7 @@ def main() -> None:
         ahead=args.ahead,
         choose=args.choose,
         band=args.band,
+        data_yaw=not args.decoded_yaw,
     )
     config = SynthesisConfig(
         heading=heading,

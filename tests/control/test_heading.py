@@ -122,32 +122,75 @@ def test_a_turn_follows_the_turning_rows_of_a_trial_to_that_side(turning: Traine
     assert driver.commanded_speeds() == pytest.approx([1.2, 1.2, 1.2])
 
 
-def test_a_turn_follows_the_trial_whose_decoded_turn_fits_the_error(turning: TrainedDynamics) -> None:
+def test_a_turn_follows_the_trial_whose_turn_fits_the_error(turning: TrainedDynamics) -> None:
     ctx = SynthesisContext.for_trained(turning)
-    # the GP mean's turn along each trial: the sign of every real turn, near its size
+    # the GP mean's turn along each trial: the sign of every real turn, near its size; and the
+    # recorded heading along each trial ends at its real turn
     for k, s in enumerate(ctx.styles):
+        lo, hi = ctx.latent.frames.bounds[k], ctx.latent.frames.bounds[k + 1]
+        assert ctx.row_headings[lo] == 0.0
+        assert math.degrees(ctx.row_headings[hi - 1]) == pytest.approx(s.turn, abs=1e-6)
         if s.kind == TURN:
             assert np.sign(ctx.decoded_turns[k]) == np.sign(s.turn)
             assert abs(ctx.decoded_turns[k] - s.turn) < 45
     # pretend the first four trials are left turns at 1.0, 1.1, 1.6 and 1.0 m/s that decode to
-    # 60, 88, 90 and 120 degrees
+    # 60, 88, 90 and 120 degrees, and whose recorded heading turns 100, 70, 90 and 91 degrees
+    # after every row a turn may enter at
     base = ctx.styles
-    speeds, turns = (1.0, 1.1, 1.6, 1.0), (60.0, 88.0, 90.0, 120.0)
+    speeds, decoded, made = (1.0, 1.1, 1.6, 1.0), (60.0, 88.0, 90.0, 120.0), (100.0, 70.0, 90.0, 91.0)
     ctx.__dict__["styles"] = (
         *(replace(s, kind=TURN, turn=90.0, speed=v) for s, v in zip(base[:4], speeds, strict=True)),
         *base[4:],
     )
-    ctx.__dict__["decoded_turns"] = np.array([*turns, *([0.0] * (len(base) - 4))])
+    ctx.__dict__["decoded_turns"] = np.array([*decoded, *([0.0] * (len(base) - 4))])
+    headings = np.zeros(len(ctx.latent.X))
+    bounds = ctx.latent.frames.bounds
+    for k, turn in enumerate(made):
+        lo, hi = ctx.styles[k].rows
+        headings[lo + (hi - lo) // 3 + 1 : bounds[k + 1]] = math.radians(turn)
+    ctx.__dict__["row_headings"] = headings
     hist = ctx.history(Start("16_16", 0.3))[None]
-    driver = Driver(ctx, hist, start_tracks=[ctx.track_index("16_16")])
-    # 90 degrees at 1.0 m/s: 88 (1.1 m/s), not 90 (1.6 m/s: outside the 30% band)
-    assert driver._turn_trial([0, 1, 2, 3], 1.0, math.radians(90)) == 1
-    assert driver._turn_trial([0, 1, 2, 3], 1.0, math.radians(115)) == 3
-    assert driver._turn_trial([0, 1, 2, 3], 1.6, math.radians(90)) == 2  # the only one near 1.6
-    by_speed = Driver(ctx, hist, start_tracks=[0], heading=HeadingConfig(choose="speed"))
-    assert by_speed._turn_trial([0, 1, 2, 3], 1.0, math.radians(90)) == 0  # the first of the nearest
+    start = [ctx.track_index("16_16")]
+    by_data = Driver(ctx, hist, start_tracks=start)
+    assert by_data._turn_made(3, 0, 1) == pytest.approx(91.0) and by_data._turn_made(3, 0, -1) == 0.0
+    # 90 degrees at 1.0 m/s, with the data's yaw: the 91 it makes from its entry (trial 3)
+    assert by_data._turn_trial([0, 1, 2, 3], 1.0, math.radians(90), 0) == 3
+    assert by_data._turn_trial([0, 1, 2, 3], 1.0, math.radians(75), 0) == 1
+    decoded_yaw = Driver(ctx, hist, start_tracks=start, heading=HeadingConfig(data_yaw=False))
+    # by the decoded turn: 88 (1.1 m/s), not 90 (1.6 m/s: outside the 30% band)
+    assert decoded_yaw._turn_trial([0, 1, 2, 3], 1.0, math.radians(90), 0) == 1
+    assert decoded_yaw._turn_trial([0, 1, 2, 3], 1.0, math.radians(115), 0) == 3
+    for driver in (by_data, decoded_yaw):
+        assert driver._turn_trial([0, 1, 2, 3], 1.6, math.radians(90), 0) == 2  # the only one near 1.6
+    by_speed = Driver(ctx, hist, start_tracks=start, heading=HeadingConfig(choose="speed"))
+    assert by_speed._turn_trial([0, 1, 2, 3], 1.0, math.radians(90), 0) == 0  # the first of the nearest
     with pytest.raises(MotionManifoldError, match="choose"):
         HeadingConfig(choose="nearest")
+
+
+def test_a_followed_turn_turns_with_the_recorded_yaw_of_its_rows(turning: TrainedDynamics) -> None:
+    ctx = SynthesisContext.for_trained(turning)
+    Y = ctx.latent.frames.Y
+    hist = torch.stack([ctx.history(Start("16_16", 0.3))] * 2)
+    start = [ctx.track_index("16_16")] * 2
+    turn = HeadingCommand(HeadingTarget(SpeedTarget.hold(1.2), turn=90), "turn=90")
+    data = Driver(ctx, hist, start_tracks=start)
+    decoded = Driver(ctx, hist, start_tracks=start, heading=HeadingConfig(data_yaw=False))
+    for driver in (data, decoded):
+        driver.command(0, turn)  # character 1 walks straight on
+    for _ in range(6):
+        frame, other = data.step(), decoded.step()
+        assert data.turning[0] >= 0 and not data.confined[0]
+        row = int(data._rows[0]) + 1  # the row the step pulled the state to (pull 1)
+        # the root turns as the trial did at that row; the rest of the pose is the GP mean's
+        assert float(frame.pose[0, YAW_RATE]) == pytest.approx(float(Y[row, YAW_RATE]), abs=1e-6)
+        assert float(frame.pose[0, YAW_RATE]) != pytest.approx(
+            float(data.controller.pose[0, YAW_RATE]), abs=1e-3
+        )
+        assert torch.equal(frame.pose[0, FORWARD], data.controller.pose[0, FORWARD])
+        assert torch.equal(frame.pose[1], other.pose[1])  # not turning: as without data_yaw
+        # without data_yaw the decoded yaw, as the GP mean gives it
+        assert torch.equal(other.pose[0], decoded.controller.pose[0])
 
 
 def test_a_small_error_veers_and_a_hold_keeps_the_goal(turning: TrainedDynamics) -> None:

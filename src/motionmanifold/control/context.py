@@ -5,6 +5,7 @@ projections and gait phase, and the trials' speeds for speed control."""
 from __future__ import annotations
 
 from functools import cached_property
+from itertools import pairwise
 
 import numpy as np
 import torch
@@ -86,6 +87,19 @@ class SynthesisContext:
         b = f.bounds
         # velocities describe how a frame was reached: a trial's first row turns nothing
         return np.array([np.degrees(yaw[b[k] + 1 : b[k + 1]].sum() / f.fps) for k in range(len(b) - 1)])
+
+    @cached_property
+    def row_headings(self) -> Array:
+        """(N,) the recorded heading (radians, + left) of every training row from its trial's first
+        row, the yaw rate integrated: rows r to s of a trial turn by ``row_headings[s] -
+        row_headings[r]`` (what HeadingConfig.data_yaw makes a followed turn turn)."""
+        f = self.latent.frames
+        yaw = f.stats.unstandardize(f.Y)[:, YAW_RATE] / f.fps
+        out = np.zeros(len(yaw))
+        for lo, hi in pairwise(f.bounds):
+            # velocities describe how a frame was reached: a trial's first row turns nothing
+            out[lo + 1 : hi] = np.cumsum(yaw[lo + 1 : hi])
+        return out
 
     def track_index(self, name: str) -> int:
         if name not in self.track_names:

@@ -552,6 +552,8 @@ class Driver:
             self._govern_cadence(after)
         if standing:
             frame = self._stand(frame, standing)
+        if on_turn and self.heading_cfg.data_yaw:
+            frame = self._turn_yaw(frame, on_turn, standing)
         self.net_walked.observe(self._forward_speed(frame.pose))
         if (self.rate != 1.0).any():
             frame = self._warp_root(frame)
@@ -597,6 +599,27 @@ class Driver:
         at = torch.as_tensor(standing, device=pose.device).unsqueeze(1)
         cols = torch.as_tensor(ROOT_MOTION, device=pose.device)
         pose[at, cols] = self._root_motion[rows].to(pose)
+        return Frame(frame.latent, pose)
+
+    def _turn_yaw(self, frame: Frame, on_turn: list[int], standing: list[int]) -> Frame:
+        """HeadingConfig.data_yaw: a character on a turn (not a stop), pulled all the way to its
+        trial's next row (pull 1) and not confined this step, turns as the trial turned there: its
+        root's yaw rate is the recorded one of that row; the rest of its pose is the GP mean's."""
+        cfg, styles = self.heading_cfg, self.ctx.styles
+        chars = [
+            b
+            for b in on_turn
+            if b not in standing
+            and not self.confined[b]
+            and isinstance(self.commands[b], HeadingCommand)
+            and (cfg.veer_pull if styles[int(self.turning[b])].kind == VEER else cfg.pull) >= 1.0
+        ]
+        if not chars:
+            return frame
+        rows = torch.as_tensor(self._rows[chars] + 1)  # where the step pulled the state (see step)
+        pose = frame.pose.clone()
+        at = torch.as_tensor(chars, device=pose.device)
+        pose[at, YAW_RATE] = self._root_motion[rows, ROOT_MOTION.index(YAW_RATE)].to(pose)
         return Frame(frame.latent, pose)
 
     def _warp_tracks(
@@ -749,12 +772,12 @@ class Driver:
             kinds = (TURN, VEER) if abs(e) >= sharp else (VEER, TURN)
             candidates = of_kind(styles, (kinds[0],), side_b) or of_kind(styles, (kinds[1],), side_b)
             if candidates:  # a side no trial turns to: walk straight on (the error stays)
-                self.turning[b] = self._turn_trial(candidates, self.commanded_speed(b), e)
+                self.turning[b] = self._turn_trial(candidates, self.commanded_speed(b), e, b)
         on = self.turning[c] >= 0
         return [int(b) for b in c[on]], [int(b) for b in c[~on]]
 
-    def _turn_trial(self, candidates: list[int], speed: float, error: float) -> int:
-        """The trial a turn follows (HeadingConfig.choose)."""
+    def _turn_trial(self, candidates: list[int], speed: float, error: float, b: int) -> int:
+        """The trial character b's turn follows (HeadingConfig.choose)."""
         styles, cfg = self.ctx.styles, self.heading_cfg
         nearest = nearest_in_speed(styles, candidates, speed)
         # the veers that keep a heading stay nearest in speed: their small corrections are what
@@ -762,8 +785,33 @@ class Driver:
         if cfg.choose == "speed" or not math.isfinite(speed) or styles[nearest].kind != TURN:
             return nearest
         near = [k for k in candidates if abs(styles[k].speed - speed) <= cfg.band * speed] or [nearest]
-        turns = self.ctx.decoded_turns
-        return min(near, key=lambda k: abs(abs(float(turns[k])) - math.degrees(abs(error))))
+        if cfg.data_yaw:
+            # the turn each would make, with the data's yaw, from the row it would be entered at
+            made = {k: self._turn_made(k, b, 1 if error > 0 else -1) for k in near}
+        else:
+            made = {k: abs(float(self.ctx.decoded_turns[k])) for k in near}
+        return min(near, key=lambda k: abs(made[k] - math.degrees(abs(error))))
+
+    def _entry_row(self, k: int, d2: Array) -> int:
+        """The row at which a turn (or stop) window enters trial k: the nearest to the state (its
+        squared distances ``d2`` to every track row) from HeadingConfig.enter s before the trial's
+        turning span to a third into it (so from wherever the character is in its stride)."""
+        lo, hi = self.ctx.styles[k].rows
+        first, last = int(self.ctx.phases.bounds[k]), self._window_end(k)
+        a = max(first, lo - round(self.heading_cfg.enter * self.ctx.latent.frames.fps))
+        z = max(a, min(last, lo + (hi - lo) // 3))
+        return a + int(np.argmin(d2[a : z + 1]))
+
+    def _turn_made(self, k: int, b: int, side: int) -> float:
+        """The most (degrees) that following trial k from its entry row for character b turns to
+        ``side`` with the data's yaw (HeadingConfig.data_yaw): up to the trial's last window row."""
+        x = self.controller.x[b : b + 1].detach().float()
+        d2 = torch.cdist(x, self.ctx.track_X.float()).square()[0].cpu().numpy()
+        r = self._entry_row(k, d2)
+        h = self.ctx.row_headings
+        # the state is pulled to the successor of the window's row: the rows r + 1 .. end + 1
+        turned = side * (h[r + 1 : self._window_end(k) + 2] - h[r])
+        return math.degrees(float(turned.max())) if turned.size else 0.0
 
     def _stops(self, chars: list[int]) -> list[int]:
         """Characters under a stop command, each given (once) the stopping trial nearest its
@@ -784,22 +832,18 @@ class Driver:
         nearest row of the span would, from a straight walk, sit at the span's straightest end and
         the character would freeze there."""
         ctx, cfg = self.ctx, self.heading_cfg
-        fps = ctx.latent.frames.fps
         c = torch.as_tensor(chars, device=ctx.device)
         d2 = torch.cdist(x[c].detach().float(), ctx.track_X.float()).square().cpu().numpy()
-        bounds = ctx.phases.bounds
         out = np.zeros(len(chars), dtype=np.int64)
         for i, b in enumerate(chars):
             k = int(self.turning[b])
-            lo, hi = ctx.styles[k].rows
-            first, last = bounds[k], self._window_end(k)
+            last = self._window_end(k)
             prev = int(self._turn_row[b])
             if prev < 0:
-                a = max(first, lo - round(cfg.enter * fps))
-                z = max(a, min(last, lo + (hi - lo) // 3))
+                r = self._entry_row(k, d2[i])
             else:
                 a, z = prev, max(prev, min(last, prev + cfg.ahead))
-            r = a + int(np.argmin(d2[i, a : z + 1]))
+                r = a + int(np.argmin(d2[i, a : z + 1]))
             if prev >= 0 and r <= prev:
                 self._stall[b] += 1
                 if self._stall[b] >= cfg.stall:

@@ -53,6 +53,13 @@ class HeadingConfig:
     # on data with turning trials, a speed command (and the hold of a straight trial) keeps the
     # heading it starts at, turning back with a veer when it drifts (False: the speed blend alone)
     keep: bool = True
+    # beyond the paper: a character on a turn trial's row (``pull`` 1, so its state is that row's)
+    # turns as the trial did there, its root's yaw rate the recorded one; the pose stays the GP
+    # mean's. The GP mean's yaw, smoothed over the frames nearby, turns 16_17's 93 degrees by 76
+    # on subject 16, so that a turn ended short and finished with a slow veer; with the data's yaw
+    # the turn trial is chosen (``choose="turn"``) by the turn it makes from the row it enters at
+    # (False: the decoded yaw, and the choice by the whole trial's decoded turn)
+    data_yaw: bool = True
 
     def __post_init__(self) -> None:
         if not (0 <= self.within < self.engage < self.sharp <= 180):

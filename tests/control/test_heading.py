@@ -16,7 +16,7 @@ from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.driver import Driver, HeadingCommand, SpeedCommand, StopCommand, TrackCommand
 from motionmanifold.control.heading import HeadingConfig, HeadingTarget, parse_heading, steer, wrap
 from motionmanifold.control.schedule import Start, parse_control
-from motionmanifold.control.speed import SpeedTarget
+from motionmanifold.control.speed import SpeedConfig, SpeedTarget
 from motionmanifold.control.styles import STOP, TURN, VEER
 from motionmanifold.control.synthesis import SynthesisConfig, synthesize
 from motionmanifold.dynamics.run import TrainedDynamics, load_trained
@@ -191,6 +191,43 @@ def test_a_followed_turn_turns_with_the_recorded_yaw_of_its_rows(turning: Traine
         assert torch.equal(frame.pose[1], other.pose[1])  # not turning: as without data_yaw
         # without data_yaw the decoded yaw, as the GP mean gives it
         assert torch.equal(other.pose[0], decoded.controller.pose[0])
+
+
+def test_a_stalled_follower_of_a_turning_trial_is_pulled_along_its_track(
+    turning: TrainedDynamics, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """SpeedConfig.stall_pull on a followed track: a character whose latent path stands still on
+    the track of a trial that turns (or veers) is pulled by stall_pull to the successor of its
+    track window's last row; on a straight trial's track it is not (the warp leaves it, rate 1)."""
+    ctx = SynthesisContext.for_trained(turning)
+    turn = next(k for k, s in enumerate(ctx.styles) if s.kind == TURN)
+    straight = ctx.track_index("16_16")
+    hist = torch.stack([ctx.history(Start("16_16", 0.3))] * 2)
+
+    def pulls(speed: SpeedConfig, moved: float) -> tuple[torch.Tensor, torch.Tensor, Driver]:
+        driver = Driver(ctx, hist, start_tracks=[straight] * 2, speed=speed)
+        monkeypatch.setattr(driver.span, "moved", lambda: np.full(2, moved))
+        seen: list[tuple[torch.Tensor, torch.Tensor]] = []
+        inner = driver.controller.step
+
+        def spy(target: object = None, mask: object = None, pull: object = None) -> object:
+            assert pull is not None
+            seen.append((pull[0].clone(), pull[1].clone()))  # type: ignore[index]
+            return inner(target, mask, pull)  # type: ignore[arg-type]
+
+        monkeypatch.setattr(driver.controller, "step", spy)
+        driver.command(0, TrackCommand(turn, ctx.track_names[turn]))
+        driver.command(1, TrackCommand(straight, "16_16"))
+        driver.step()
+        return seen[-1][0], seen[-1][1], driver
+
+    goals, gains, driver = pulls(SpeedConfig(stall_pull=0.5), 0.0)  # both stalled
+    assert float(gains[0]) == pytest.approx(0.5) and float(gains[1]) == 0.0
+    assert torch.equal(goals[0], ctx.track_X[int(driver._rows[0]) + 1].to(goals))
+    _, gains, _ = pulls(SpeedConfig(stall_pull=0.0), 0.0)
+    assert float(gains[0]) == 0.0
+    _, gains, driver = pulls(SpeedConfig(stall_pull=0.5), 1e3)  # walking: the warp's pull alone
+    assert float(gains[0]) == pytest.approx(1.0 - driver.rate[0], abs=1e-6)
 
 
 def test_a_small_error_veers_and_a_hold_keeps_the_goal(turning: TrainedDynamics) -> None:

@@ -633,11 +633,21 @@ class Driver:
     ) -> None:
         """SpeedConfig.track_warp: a character following a trial's track (not a stop's), walking a
         gait (``walking``, one per char), is warped towards the trial's speed (into ``gains`` and
-        ``goals``)."""
+        ``goals``); one that has stalled on the track of a trial that turns or veers is pulled
+        along it by SpeedConfig.stall_pull."""
         speeds = np.asarray([self._track_speed(int(t)) for t in track[chars]])  # NaN: a stop's, rate 1
         rate = np.where(walking, warp_rate(speeds, self.net_walked.mean()[chars], self.speed.track_warp), 1.0)
         # a frozen character (rate 1) or a stop's track has no gait speed to aim at: not governed
         self._warp_pull(x, chars, rate, gains, goals, aim=np.where(walking, speeds, np.nan))
+        if self.speed.stall_pull > 0:
+            styles = self.ctx.styles
+            turns = np.asarray([t < len(styles) and styles[t].kind in (TURN, VEER) for t in track[chars]])
+            stalled = chars[~walking & turns]
+            if stalled.size:
+                # to the successor of the track window's last row: on the trial's own path
+                nxt = torch.as_tensor(self._rows[stalled] + 1, device=self.ctx.device)
+                gains[stalled] = self.speed.stall_pull
+                goals[torch.as_tensor(stalled, device=self.ctx.device)] = self.ctx.track_X[nxt].to(goals)
 
     def _warp_own(
         self, x: torch.Tensor, walking: NDArray[np.bool_], pull: tuple[torch.Tensor, torch.Tensor] | None

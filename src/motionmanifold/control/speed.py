@@ -105,8 +105,12 @@ class SpeedConfig:
     # warp's frozen test, LatentSpan) moves this fraction of the way to the next row of the lead
     # one of the two trials it blends (their blend can be a fixed point) until it walks again; 0
     # is off. Without it the gait stops for up to a second at a time while its root glides on
-    # (bench_speed.py --stall-pull). Not for a followed trial: there the same pull to the track's
-    # next row settled held control within 1.5 s for 81.8% of pairs against 98.5% without
+    # (bench_speed.py --stall-pull). Not for a followed straight trial: there the same pull to the
+    # track's next row settled held control within 1.5 s for 81.8% of pairs against 98.5% without
+    # (and 90.2% against 92.4% on a later model, labelled q 58.0% against 64.9%); but for a
+    # followed trial that turns or veers (subject 16), whose short track loops from its end to its
+    # start: there a held character stalled on one row and glided (16_52 at 1.84 m/s, -28%) or
+    # shuttled between the straight rows at the track's ends (bench_turning.py, held styles)
     stall_pull: float = 0.5
     # the same warp for a character under default control ("own": the network's own gait, under
     # the tracking recipe), towards the speed of the gait it last followed: its start trial's,

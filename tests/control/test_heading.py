@@ -198,15 +198,27 @@ def test_a_stalled_follower_of_a_turning_trial_is_pulled_along_its_track(
 ) -> None:
     """SpeedConfig.stall_pull on a followed track: a character whose latent path stands still on
     the track of a trial that turns (or veers) is pulled by stall_pull to the successor of its
-    track window's last row; on a straight trial's track it is not (the warp leaves it, rate 1)."""
+    track window's last row, and on while it stays stalled (a row past the row last pulled to,
+    if that is ahead: not to a fixed point between two rows); on a straight trial's track it is
+    not pulled (the warp leaves it, rate 1)."""
     ctx = SynthesisContext.for_trained(turning)
     turn = next(k for k, s in enumerate(ctx.styles) if s.kind == TURN)
     straight = ctx.track_index("16_16")
     hist = torch.stack([ctx.history(Start("16_16", 0.3))] * 2)
 
-    def pulls(speed: SpeedConfig, moved: float) -> tuple[torch.Tensor, torch.Tensor, Driver]:
+    def pulls(
+        speed: SpeedConfig, moved: float, steps: int = 1, stuck: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor, Driver, list[int]]:
         driver = Driver(ctx, hist, start_tracks=[straight] * 2, speed=speed)
         monkeypatch.setattr(driver.span, "moved", lambda: np.full(2, moved))
+        if stuck:  # the track window's row stays where it first aligned (a fixed point)
+            align, first = driver._track_rows, []
+
+            def track_rows(*args: object) -> object:
+                first.append(first[0] if first else align(*args))  # type: ignore[arg-type]
+                return first[-1]
+
+            monkeypatch.setattr(driver, "_track_rows", track_rows)
         seen: list[tuple[torch.Tensor, torch.Tensor]] = []
         inner = driver.controller.step
 
@@ -218,16 +230,24 @@ def test_a_stalled_follower_of_a_turning_trial_is_pulled_along_its_track(
         monkeypatch.setattr(driver.controller, "step", spy)
         driver.command(0, TrackCommand(turn, ctx.track_names[turn]))
         driver.command(1, TrackCommand(straight, "16_16"))
-        driver.step()
-        return seen[-1][0], seen[-1][1], driver
+        rows = []
+        for _ in range(steps):
+            driver.step()
+            rows.append(int(driver._rows[0]))
+        return seen[-1][0], seen[-1][1], driver, rows
 
-    goals, gains, driver = pulls(SpeedConfig(stall_pull=0.5), 0.0)  # both stalled
+    goals, gains, driver, rows = pulls(SpeedConfig(stall_pull=0.5), 0.0)  # both stalled
     assert float(gains[0]) == pytest.approx(0.5) and float(gains[1]) == 0.0
-    assert torch.equal(goals[0], ctx.track_X[int(driver._rows[0]) + 1].to(goals))
-    _, gains, _ = pulls(SpeedConfig(stall_pull=0.0), 0.0)
+    assert torch.equal(goals[0], ctx.track_X[rows[0] + 1].to(goals))
+    goals, gains, driver, rows = pulls(SpeedConfig(stall_pull=0.5), 0.0, steps=4, stuck=True)
+    assert rows == [rows[0]] * 4  # its window's row stays: each stalled step pulls a row further on
+    assert int(driver._stall_row[0]) == rows[0] + 4  # (the trial is long enough here)
+    assert torch.equal(goals[0], ctx.track_X[rows[0] + 4].to(goals))
+    _, gains, _, _ = pulls(SpeedConfig(stall_pull=0.0), 0.0)
     assert float(gains[0]) == 0.0
-    _, gains, driver = pulls(SpeedConfig(stall_pull=0.5), 1e3)  # walking: the warp's pull alone
+    _, gains, driver, _ = pulls(SpeedConfig(stall_pull=0.5), 1e3)  # walking: the warp's pull alone
     assert float(gains[0]) == pytest.approx(1.0 - driver.rate[0], abs=1e-6)
+    assert int(driver._stall_row[0]) == -1
 
 
 def test_a_small_error_veers_and_a_hold_keeps_the_goal(turning: TrainedDynamics) -> None:

@@ -105,6 +105,7 @@ class Driver:
         "_cruise",
         "_turn_row",
         "_stall",
+        "_stall_row",
         "_lead",
         "kept_speed",
         "own_step",
@@ -200,6 +201,8 @@ class Driver:
         self.turning = np.full(B, -1, dtype=np.int64)  # the trial it turns (or stops) with, -1: none
         self._turn_row = np.full(B, -1, dtype=np.int64)  # the last row of its turn window, -1: none yet
         self._stall = np.zeros(B, dtype=np.int64)  # steps that row has not moved on
+        # the row a character stalled on a turning trial's track was last pulled to, -1: none
+        self._stall_row = np.full(B, -1, dtype=np.int64)
         self._cruise = np.full(B, np.nan)  # a heading command's speed when it commands none
         # the trial a speed-commanded character followed at the last step ("nearest"), -1: none
         self._lead = np.full(B, -1, dtype=np.int64)
@@ -364,6 +367,7 @@ class Driver:
             self.goal[b] = np.nan
         self.turning[b] = -1
         self._turn_row[b] = -1
+        self._stall_row[b] = -1  # a row of the track it followed: not this command's
         if isinstance(cmd, TrackCommand | SpeedCommand | HeadingCommand | StopCommand):
             self._held[b] = self._hold_of(cmd, b)
         if cmd is not None:
@@ -643,9 +647,18 @@ class Driver:
             styles = self.ctx.styles
             turns = np.asarray([t < len(styles) and styles[t].kind in (TURN, VEER) for t in track[chars]])
             stalled = chars[~walking & turns]
+            self._stall_row[chars[walking]] = -1
             if stalled.size:
-                # to the successor of the track window's last row: on the trial's own path
-                nxt = torch.as_tensor(self._rows[stalled] + 1, device=self.ctx.device)
+                # on along the trial's own path, a row a step from the row last pulled to (or the
+                # track window's, if ahead): the successor of the window's row alone held 16_43
+                # at a fixed point between two rows, its root gliding at 1.75 m/s
+                bounds = self.ctx.phases.bounds
+                base = np.maximum(self._rows[stalled], self._stall_row[stalled])
+                ends = np.asarray([self._window_end(int(t)) for t in track[stalled]])
+                firsts = np.asarray([int(bounds[int(t)]) for t in track[stalled]])
+                base = np.where(base >= ends, firsts, base)  # past its end: the track starts again
+                self._stall_row[stalled] = base + 1
+                nxt = torch.as_tensor(base + 1, device=self.ctx.device)
                 gains[stalled] = self.speed.stall_pull
                 goals[torch.as_tensor(stalled, device=self.ctx.device)] = self.ctx.track_X[nxt].to(goals)
 

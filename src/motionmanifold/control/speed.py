@@ -110,7 +110,9 @@ class SpeedConfig:
     # (and 90.2% against 92.4% on a later model, labelled q 58.0% against 64.9%); but for a
     # followed trial that turns or veers (subject 16), whose short track loops from its end to its
     # start: there a held character stalled on one row and glided (16_52 at 1.84 m/s, -28%) or
-    # shuttled between the straight rows at the track's ends (bench_turning.py, held styles)
+    # shuttled between the straight rows at the track's ends; it is pulled on along the track, a
+    # row further each stalled step (held styles within 10%: 40 and 39 of 44 on two models against
+    # 30 and 33; bench_turning.py)
     stall_pull: float = 0.5
     # the same warp for a character under default control ("own": the network's own gait, under
     # the tracking recipe), towards the speed of the gait it last followed: its start trial's,

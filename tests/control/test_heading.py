@@ -152,7 +152,8 @@ def test_a_turn_follows_the_trial_whose_turn_fits_the_error(turning: TrainedDyna
     hist = ctx.history(Start("16_16", 0.3))[None]
     start = [ctx.track_index("16_16")]
     by_data = Driver(ctx, hist, start_tracks=start)
-    assert by_data._turn_made(3, 0, 1) == pytest.approx(91.0) and by_data._turn_made(3, 0, -1) == 0.0
+    d2 = torch.cdist(by_data.controller.x[:1].float(), ctx.track_X.float()).square()[0].numpy()
+    assert by_data._turn_made(3, d2, 1) == pytest.approx(91.0) and by_data._turn_made(3, d2, -1) == 0.0
     # 90 degrees at 1.0 m/s, with the data's yaw: the 91 it makes from its entry (trial 3)
     assert by_data._turn_trial([0, 1, 2, 3], 1.0, math.radians(90), 0) == 3
     assert by_data._turn_trial([0, 1, 2, 3], 1.0, math.radians(75), 0) == 1

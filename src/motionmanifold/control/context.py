@@ -29,6 +29,16 @@ from .targets import FileTarget
 Array = NDArray[np.float64]
 
 
+def trial_headings(turned: Array, bounds: tuple[int, ...]) -> Array:
+    """(N,) each row's heading (radians) from its trial's first row, from each frame's heading
+    change ``turned`` (N,) (yaw rate / fps). Velocities describe how a frame was reached: a
+    trial's first row turns nothing."""
+    out = np.zeros(len(turned))
+    for lo, hi in pairwise(bounds):
+        out[lo + 1 : hi] = np.cumsum(turned[lo + 1 : hi])
+    return out
+
+
 class SynthesisContext:
     """What synthesis needs besides the network: the latent space, its decoder, and the control
     tracks: every training trial, and any target file added with :meth:`add_target` after them,
@@ -84,9 +94,8 @@ class SynthesisContext:
         with torch.inference_mode():
             y = self.latent.decoder.decode_mean(torch.as_tensor(self.latent.X, device=self.device))
         yaw = f.stats.unstandardize(y.cpu().numpy())[:, YAW_RATE]
-        b = f.bounds
-        # velocities describe how a frame was reached: a trial's first row turns nothing
-        return np.array([np.degrees(yaw[b[k] + 1 : b[k + 1]].sum() / f.fps) for k in range(len(b) - 1)])
+        last = np.asarray(f.bounds[1:]) - 1  # each trial's heading change is its last row's heading
+        return np.asarray(np.degrees(trial_headings(yaw / f.fps, f.bounds)[last]), dtype=np.float64)
 
     @cached_property
     def row_headings(self) -> Array:
@@ -94,12 +103,7 @@ class SynthesisContext:
         row, the yaw rate integrated: rows r to s of a trial turn by ``row_headings[s] -
         row_headings[r]`` (what HeadingConfig.data_yaw makes a followed turn turn)."""
         f = self.latent.frames
-        yaw = f.stats.unstandardize(f.Y)[:, YAW_RATE] / f.fps
-        out = np.zeros(len(yaw))
-        for lo, hi in pairwise(f.bounds):
-            # velocities describe how a frame was reached: a trial's first row turns nothing
-            out[lo + 1 : hi] = np.cumsum(yaw[lo + 1 : hi])
-        return out
+        return trial_headings(f.stats.unstandardize(f.Y)[:, YAW_RATE] / f.fps, f.bounds)
 
     def track_index(self, name: str) -> int:
         if name not in self.track_names:

@@ -522,10 +522,7 @@ class Driver:
             if turn_pull:
                 # the successor of each turn window's last row (it has one: see _turn_rows)
                 nxt = torch.as_tensor(self._rows[on_turn] + 1, device=ctx.device)
-                cfg = self.heading_cfg
-                gains[on_turn] = [
-                    cfg.veer_pull if ctx.styles[t].kind == VEER else cfg.pull for t in self.turning[on_turn]
-                ]
+                gains[on_turn] = [self._turn_pull(int(t)) for t in self.turning[on_turn]]
                 goals[torch.as_tensor(on_turn, device=ctx.device)] = ctx.track_X[nxt]
                 # a stop that has reached its trial's end stands: its state is held at the last frame
                 standing += [
@@ -557,7 +554,7 @@ class Driver:
         if standing:
             frame = self._stand(frame, standing)
         if on_turn and self.heading_cfg.data_yaw:
-            frame = self._turn_yaw(frame, on_turn, standing)
+            frame = self._turn_yaw(frame, on_turn)
         self.net_walked.observe(self._forward_speed(frame.pose))
         if (self.rate != 1.0).any():
             frame = self._warp_root(frame)
@@ -605,18 +602,22 @@ class Driver:
         pose[at, cols] = self._root_motion[rows].to(pose)
         return Frame(frame.latent, pose)
 
-    def _turn_yaw(self, frame: Frame, on_turn: list[int], standing: list[int]) -> Frame:
+    def _turn_pull(self, trial: int) -> float:
+        """The pull of a turn (or stop) window on trial ``trial``: HeadingConfig.veer_pull for a
+        veer, HeadingConfig.pull otherwise."""
+        cfg = self.heading_cfg
+        return cfg.veer_pull if self.ctx.styles[trial].kind == VEER else cfg.pull
+
+    def _turn_yaw(self, frame: Frame, on_turn: list[int]) -> Frame:
         """HeadingConfig.data_yaw: a character on a turn (not a stop), pulled all the way to its
         trial's next row (pull 1) and not confined this step, turns as the trial turned there: its
         root's yaw rate is the recorded one of that row; the rest of its pose is the GP mean's."""
-        cfg, styles = self.heading_cfg, self.ctx.styles
         chars = [
             b
             for b in on_turn
-            if b not in standing
+            if isinstance(self.commands[b], HeadingCommand)
             and not self.confined[b]
-            and isinstance(self.commands[b], HeadingCommand)
-            and (cfg.veer_pull if styles[int(self.turning[b])].kind == VEER else cfg.pull) >= 1.0
+            and self._turn_pull(int(self.turning[b])) >= 1.0
         ]
         if not chars:
             return frame
@@ -810,7 +811,9 @@ class Driver:
         near = [k for k in candidates if abs(styles[k].speed - speed) <= cfg.band * speed] or [nearest]
         if cfg.data_yaw:
             # the turn each would make, with the data's yaw, from the row it would be entered at
-            made = {k: self._turn_made(k, b, 1 if error > 0 else -1) for k in near}
+            x = self.controller.x[b : b + 1].detach().float()
+            d2 = torch.cdist(x, self.ctx.track_X.float()).square()[0].cpu().numpy()
+            made = {k: self._turn_made(k, d2, 1 if error > 0 else -1) for k in near}
         else:
             made = {k: abs(float(self.ctx.decoded_turns[k])) for k in near}
         return min(near, key=lambda k: abs(made[k] - math.degrees(abs(error))))
@@ -825,11 +828,10 @@ class Driver:
         z = max(a, min(last, lo + (hi - lo) // 3))
         return a + int(np.argmin(d2[a : z + 1]))
 
-    def _turn_made(self, k: int, b: int, side: int) -> float:
-        """The most (degrees) that following trial k from its entry row for character b turns to
-        ``side`` with the data's yaw (HeadingConfig.data_yaw): up to the trial's last window row."""
-        x = self.controller.x[b : b + 1].detach().float()
-        d2 = torch.cdist(x, self.ctx.track_X.float()).square()[0].cpu().numpy()
+    def _turn_made(self, k: int, d2: Array, side: int) -> float:
+        """The most (degrees) that following trial k from its entry row (for a state whose squared
+        distances to every track row are ``d2``) turns to ``side`` with the data's yaw
+        (HeadingConfig.data_yaw): up to the trial's last window row."""
         r = self._entry_row(k, d2)
         h = self.ctx.row_headings
         # the state is pulled to the successor of the window's row: the rows r + 1 .. end + 1

@@ -4,7 +4,9 @@ hold, and do walk <-> run speed changes work?
     python benchmarks/bench_turning.py RUN [--recipe tracking] [--variant full] [--seconds 60]
         [--speeds 1.0 1.6 2.2] [--lead 0.3] [--engage 10] [--sharp 60] [--pull P] [--veer-pull P] [--ahead 1]
         [--figures DIR]
-        [--skip-held] [--decoded-yaw] [--top-pull P] [--cadence G] [--blend states|nearest] [--confine F]
+        [--skip-held] [--decoded-yaw] [--gp-pose] [--pose-fade S] [--inertia S] [--no-gap]
+        [--top-pull P] [--cadence G]
+        [--blend states|nearest] [--confine F]
 
 RUN holds a fitted manifold of subject 16 (or any data with turning trials) and a trained DYN.
 Printed (aims of the issue "Beyond straight walking" in brackets):
@@ -18,7 +20,10 @@ Printed (aims of the issue "Beyond straight walking" in brackets):
   against the trial's (aim: within 10%) and, for straight trials, the heading drift (aim: 10 degrees);
 - gait changes 1.0 -> 3.0 -> 1.0 m/s: seconds until the trailing 1-s speed is within 10% of the
   command (aim: 2 s), frames off the manifold (aim: 0) and skating of the 2 s after the change
-  against the real straight runs' (aim: no spike beyond theirs).
+  against the real straight runs' (aim: no spike beyond theirs);
+- the README's sequence (walk, turn 90 degrees left, jog at 2.2 m/s, stop; 15 s): per part its
+  foot skating, jerk and largest frame-to-frame joint move relative to the root, against the real
+  trials' largest move.
 """
 
 from __future__ import annotations
@@ -42,7 +47,9 @@ from motionmanifold.evaluation.turning import (
     TurnSample,
     gait_changes,
     held_styles,
+    real_pose_changes,
     real_turns,
+    sequence_parts,
     turn_figures,
     turns,
 )
@@ -76,6 +83,21 @@ def main() -> None:
         action="store_true",
         help="HeadingConfig(data_yaw=False): a followed turn turns with the GP mean's yaw (the old default)",
     )
+    ap.add_argument(
+        "--gp-pose",
+        action="store_true",
+        help="HeadingConfig(data_pose=False): a followed turn's pose is the GP mean's (the old default)",
+    )
+    ap.add_argument(
+        "--pose-fade", type=float, default=HeadingConfig.pose_fade, help="HeadingConfig.pose_fade"
+    )
+    ap.add_argument("--inertia", type=float, default=HeadingConfig.inertia, help="HeadingConfig.inertia")
+    ap.add_argument(
+        "--no-gap",
+        action="store_true",
+        help="SpeedConfig(gap=False): across a gap between trials, the blend speed's nearer trial "
+        "(the old default)",
+    )
     ap.add_argument("--top-pull", type=float, default=SpeedConfig.top_pull)
     ap.add_argument("--warp", type=float, default=SpeedConfig.warp, help="SpeedConfig.warp")
     ap.add_argument("--track-warp", type=float, default=SpeedConfig.track_warp, help="SpeedConfig.track_warp")
@@ -100,6 +122,9 @@ def main() -> None:
         choose=args.choose,
         band=args.band,
         data_yaw=not args.decoded_yaw,
+        data_pose=not args.gp_pose,
+        pose_fade=args.pose_fade,
+        inertia=args.inertia,
     )
     config = SynthesisConfig(
         heading=heading,
@@ -109,6 +134,7 @@ def main() -> None:
             track_warp=args.track_warp,
             cadence=args.cadence,
             blend=args.blend,
+            gap=not args.no_gap,
         ),
         confine=args.confine,
     )
@@ -184,6 +210,18 @@ def main() -> None:
         print(
             f"  {g.start:g} -> {g.end:g} m/s: within 10% after {settle}, off-manifold {g.off_manifold}, "
             f"skating {g.skating:.2f} [real max {top:.2f}], with the feet locked {g.skating_locked:.2f}"
+        )
+
+    parts, _ = sequence_parts(ctx, config)
+    real_moves = real_pose_changes(ctx)
+    print(
+        "\nthe README's sequence: part (frames), skating, jerk m/s^3, largest joint move m (frame) "
+        f"[the real trials' most {real_moves.max():.3f}, median {np.median(real_moves):.3f}]"
+    )
+    for p in parts:
+        print(
+            f"  {p.name:5s} ({p.first}-{p.last})  {p.skating:.2f}  {p.jerk:7.0f}  "
+            f"{p.pose_change:.3f} ({p.at})"
         )
 
     if args.figures is not None:

@@ -13,7 +13,14 @@ import pytest
 import torch
 
 from motionmanifold.control.context import SynthesisContext
-from motionmanifold.control.driver import Driver, HeadingCommand, SpeedCommand, StopCommand, TrackCommand
+from motionmanifold.control.driver import (
+    ROOT_MOTION,
+    Driver,
+    HeadingCommand,
+    SpeedCommand,
+    StopCommand,
+    TrackCommand,
+)
 from motionmanifold.control.heading import HeadingConfig, HeadingTarget, parse_heading, steer, wrap
 from motionmanifold.control.schedule import Start, parse_control
 from motionmanifold.control.speed import SpeedConfig, SpeedTarget
@@ -175,8 +182,10 @@ def test_a_followed_turn_turns_with_the_recorded_yaw_of_its_rows(turning: Traine
     hist = torch.stack([ctx.history(Start("16_16", 0.3))] * 2)
     start = [ctx.track_index("16_16")] * 2
     turn = HeadingCommand(HeadingTarget(SpeedTarget.hold(1.2), turn=90), "turn=90")
-    data = Driver(ctx, hist, start_tracks=start)
-    decoded = Driver(ctx, hist, start_tracks=start, heading=HeadingConfig(data_yaw=False))
+    # the recorded yaw alone (the recorded pose, data_pose, and inertia are the next tests')
+    alone = HeadingConfig(data_pose=False, inertia=0.0)
+    data = Driver(ctx, hist, start_tracks=start, heading=alone)
+    decoded = Driver(ctx, hist, start_tracks=start, heading=replace(alone, data_yaw=False))
     for driver in (data, decoded):
         driver.command(0, turn)  # character 1 walks straight on
     for _ in range(6):
@@ -192,6 +201,89 @@ def test_a_followed_turn_turns_with_the_recorded_yaw_of_its_rows(turning: Traine
         assert torch.equal(frame.pose[1], other.pose[1])  # not turning: as without data_yaw
         # without data_yaw the decoded yaw, as the GP mean gives it
         assert torch.equal(other.pose[0], decoded.controller.pose[0])
+
+
+def test_a_followed_turn_takes_the_recorded_pose_of_its_rows(turning: TrainedDynamics) -> None:
+    """HeadingConfig.data_pose: on its turn trial's rows a character's pose (all but the root's
+    yaw rate, data_yaw's) moves from the GP mean's to the recorded frame's over pose_fade, as an
+    offset from the GP mean, and once off the rows the last offset fades out the same way; a
+    character not turning keeps the GP mean's pose."""
+    ctx = SynthesisContext.for_trained(turning)
+    Y = torch.as_tensor(ctx.latent.frames.Y)
+    hist = torch.stack([ctx.history(Start("16_16", 0.3))] * 2)
+    start = [ctx.track_index("16_16")] * 2
+    fade = 4  # frames
+    cfg = HeadingConfig(pose_fade=fade / ctx.latent.frames.fps, inertia=0.0)  # inertia: the next test
+    driver = Driver(ctx, hist, start_tracks=start, heading=cfg)
+    plain = Driver(ctx, hist, start_tracks=start, heading=replace(cfg, data_pose=False))
+    decoded_yaw = Driver(ctx, hist, start_tracks=start, heading=replace(cfg, data_yaw=False))
+    for d in (driver, plain, decoded_yaw):
+        d.command(0, HeadingCommand(HeadingTarget(SpeedTarget.hold(1.2), turn=90), "turn=90"))
+    rest = [c for c in range(Y.shape[1]) if c != YAW_RATE]
+    offset = torch.zeros(Y.shape[1], dtype=torch.float64)
+    for k in range(1, 8):
+        frame, other, mine = driver.step(), plain.step(), decoded_yaw.step()
+        # the yaw is data_yaw's alone: without it, the GP mean's even on the rows
+        assert float(mine.pose[0, YAW_RATE]) == float(decoded_yaw.controller.pose[0, YAW_RATE])
+        assert driver.turning[0] >= 0 and not driver.confined[0]
+        gp = driver.controller.pose[0].double()  # the GP mean's pose of the step's state
+        recorded = Y[int(driver._rows[0]) + 1]  # the row the step pulled the state to (pull 1)
+        offset = recorded - gp
+        weight = min(k / fade, 1.0)
+        expect = gp + weight * offset
+        assert torch.allclose(frame.pose[0, rest].double(), expect[rest], atol=1e-6)
+        assert float(frame.pose[0, YAW_RATE]) == pytest.approx(float(recorded[YAW_RATE]), abs=1e-6)
+        assert torch.equal(frame.pose[1], other.pose[1])  # walks straight on: as without data_pose
+        # without data_pose the GP mean's pose (and the recorded yaw)
+        assert torch.equal(other.pose[0, rest], plain.controller.pose[0, rest])
+    assert torch.allclose(frame.pose[0, rest].double(), recorded[rest], atol=1e-6)  # faded in
+    assert float(offset[rest].abs().max()) > 1e-2  # the recorded pose is not the GP mean's
+    driver.command(0, TrackCommand(start[0], "16_16"))  # off the rows
+    body = [c for c in rest if c not in ROOT_MOTION]  # the track's warp scales the root's motion
+    for k in range(1, fade + 2):
+        frame = driver.step()
+        gp = driver.controller.pose[0].double()
+        weight = max(1.0 - k / fade, 0.0)  # the last row's offset, fading out
+        assert torch.allclose(frame.pose[0, body].double(), gp[body] + weight * offset[body], atol=1e-6)
+    assert torch.allclose(frame.pose[0, body].double(), driver.controller.pose[0, body].double(), atol=1e-6)
+
+
+def test_entering_a_turn_carries_the_pose_jump_and_lets_it_decay(turning: TrainedDynamics) -> None:
+    """HeadingConfig.inertia: on the step a character enters a turn window (pull 1) its body
+    keeps the pose it was last shown in, as an offset from the new pose that decays smoothly to
+    0 over the inertia time; the root's motion, and so every control decision, is untouched, and
+    a character not turning is as without it."""
+    ctx = SynthesisContext.for_trained(turning)
+    hist = torch.stack([ctx.history(Start("16_16", 0.3))] * 2)
+    start = [ctx.track_index("16_16")] * 2
+    steps = 6
+    held = Driver(ctx, hist, start_tracks=start, heading=HeadingConfig(inertia=steps / ctx.latent.frames.fps))
+    plain = Driver(ctx, hist, start_tracks=start, heading=HeadingConfig(inertia=0.0))
+    turn = HeadingCommand(HeadingTarget(SpeedTarget.hold(1.2), turn=90), "turn=90")
+    root = list(ROOT_MOTION)
+    body = [c for c in range(plain.controller.pose.shape[1]) if c not in root]
+    for _ in range(3):  # walking straight: the same
+        a, b = held.step(), plain.step()
+        assert torch.equal(a.pose, b.pose)
+    for d in (held, plain):
+        d.command(0, turn)
+    shown = a.pose[0].double()  # the pose character 0 was last shown in
+    a, b = held.step(), plain.step()
+    assert held.turning[0] >= 0 and held.turning[0] == plain.turning[0]
+    jump = (shown - b.pose[0].double())[body]
+    assert float(jump.abs().max()) > 0.1  # the entry jumps (the state is pulled onto the trial's rows)
+    for k in range(1, steps + 2):
+        s = min(k / (steps + 1), 1.0)
+        decay = 1.0 - s * s * (3.0 - 2.0 * s)
+        assert torch.allclose(a.pose[0, body].double(), b.pose[0, body].double() + decay * jump, atol=1e-5)
+        assert torch.equal(a.pose[:, root], b.pose[:, root]) and torch.equal(a.pose[1], b.pose[1])
+        assert torch.equal(a.latent, b.latent)
+        a, b = held.step(), plain.step()
+    assert torch.equal(a.pose, b.pose)  # decayed: as without it
+    # a veer's pull of 0.5 takes 4 steps to leave less than a tenth of its gap: the offset is
+    # taken again at each of them; a turn's pull of 1 at its entry alone
+    veer = next(k for k, st in enumerate(ctx.styles) if st.kind == VEER)
+    assert held._pulled_in(veer) == 4 and held._pulled_in(int(held.turning[0])) == 1
 
 
 def test_a_stalled_follower_of_a_turning_trial_is_pulled_along_its_track(
@@ -336,29 +428,42 @@ def test_stop_mechanics_on_a_run_with_a_stopping_trial(stopping: TrainedDynamics
     lo, hi = ctx.styles[stop].rows
     assert ctx.latent.frames.bounds[stop] < lo < hi == ctx.latent.frames.bounds[stop + 1]
     hist = ctx.history(Start("16_16", 0.3))[None]
-    driver = Driver(ctx, hist, default="hold", start_tracks=[ctx.track_index("16_16")])
-    driver.command(0, StopCommand())
+    # the GP mean's pose (HeadingConfig.data_pose, the recorded one, is checked at the end)
+    gp_pose = HeadingConfig(data_pose=False)
+    driver = Driver(ctx, hist, default="hold", start_tracks=[ctx.track_index("16_16")], heading=gp_pose)
+    recorded = Driver(ctx, hist, default="hold", start_tracks=[ctx.track_index("16_16")])
+    for d in (driver, recorded):
+        d.command(0, StopCommand())
     assert driver.commanded_speed(0) == 0.0
     rows = []
     for _ in range(HeadingConfig().stall * (hi - lo + 30)):  # at least a row every `stall` steps
         driver.step()
+        recorded.step()
         rows.append(int(driver._rows[0]))
     assert driver.turning[0] == stop and all(b >= a for a, b in pairwise(rows))
     end = ctx.latent.frames.bounds[stop + 1] - 2
     assert rows[-1] == end  # it stands at the trial's end
-    # standing, its root moves as the trial's last frame does, not as the GP mean there would
+    # standing, its root stands still: not as the GP mean there would move, nor the trial's last
+    # frame (which still drifts)
     f = ctx.latent.frames
     frame = driver.step()
     cols = [FORWARD, LATERAL, YAW_RATE]
-    np.testing.assert_allclose(frame.pose[0, cols].double().numpy(), f.Y[end + 1, cols], atol=1e-6)
+    still = -f.stats.mean[cols] / f.stats.std[cols]  # standardized 0 m/s and 0 rad/s
+    np.testing.assert_allclose(frame.pose[0, cols].double().numpy(), still, atol=1e-6)
     mean = ctx.latent.decoder.decode_mean(frame.latent[:1].double()).detach().numpy()[0, cols]
-    assert not np.allclose(mean, f.Y[end + 1, cols], atol=1e-3)  # the GP mean would differ
+    assert not np.allclose(mean, still, atol=1e-3)  # the GP mean would move
+    assert not np.allclose(f.Y[end + 1, cols], still, atol=1e-3)  # so does the last frame
     others = [c for c in range(f.Y.shape[1]) if c not in cols]
     np.testing.assert_allclose(
         frame.pose[0, others].double().numpy(),
         ctx.latent.decoder.decode_mean(frame.latent[:1].double()).detach().numpy()[0, others],
         atol=1e-4,
     )
+    # with data_pose (the default) it stands in the trial's last recorded pose, its root still
+    assert int(recorded._rows[0]) == end
+    pose = recorded.step().pose[0].double().numpy()
+    np.testing.assert_allclose(pose[others], f.Y[end + 1, others], atol=1e-6)
+    np.testing.assert_allclose(pose[cols], still, atol=1e-6)
     # a later hold keeps standing, it does not stop again from the start of the stopping rows
     driver.command(0, None)
     driver.step()

@@ -65,6 +65,37 @@ def test_speed_map_brackets_and_refuses_outside_the_range() -> None:
         SpeedMap.of([1.0])
 
 
+def test_speed_map_finds_the_gaps_a_warp_cannot_bridge() -> None:
+    m = SpeedMap.of([1.0, 1.1, 1.3, 1.7, 2.7])  # 1.7 -> 2.7 alone: (1 + 0.15) 1.7 < (1 - 0.15) 2.7
+    v = np.array([1.05, 1.5, 1.9, 2.2, 2.6, 1.7, 2.7, 0.5, 3.0])
+    wide, near = m.across_gap(v, 0.15)
+    assert wide.tolist() == [False, False, True, True, True, False, False, False, False]
+    # the nearer by ratio: 1.9 is nearer 1.7 (x 1.12) than 2.7 (x 1.42); 2.2 nearer 2.7 (1.23 < 1.29)
+    assert near[2:5].tolist() == [0.0, 1.0, 1.0]
+    assert not m.across_gap(v, 0.3)[0].any()  # a warp of +-30% bridges 1.7 -> 2.7
+    assert m.across_gap(np.array([1.5]), 0.0)[0].tolist() == [True]  # no warp: every gap
+
+
+def test_across_a_wide_gap_the_command_chooses_the_trial_not_the_blend_speed(
+    trained: TrainedDynamics,
+) -> None:
+    """SpeedConfig.gap: a command between two trials the warp cannot bridge follows the trial
+    nearer the command, whatever the governor's blend speed (which swings about the midpoint
+    there), and the governor's integral is held at 0; with gap=False the blend speed's."""
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    t = ctx.speeds.tracks
+    slow, fast = t[0], t[-1]
+    ctx.__dict__["speeds"] = SpeedMap.of([1.0, 2.0], [slow, fast])  # one wide gap
+    start = ctx.history(Start("07_04", 0.3))[None]
+    for gap, lead in ((True, fast), (False, slow)):
+        driver = Driver(ctx, start, speed=SpeedConfig(feedback=False, gap=gap))
+        driver.command(0, SpeedCommand(SpeedTarget.hold(1.8), "speed=1.8"))  # nearer 2.0 (x 1.11 < 1.8)
+        driver.governor.offset[0] = -0.6  # a blend speed of 1.2, nearer 1.0
+        driver.step()
+        assert int(driver._lead[0]) == lead
+        assert driver.governor.offset[0] == pytest.approx(0.0 if gap else -0.6)
+
+
 def test_walked_speed_is_the_mean_of_the_trailing_window() -> None:
     w = WalkedSpeed(batch=2, length=3)
     assert np.isnan(w.mean()).all()
@@ -167,7 +198,8 @@ def test_stay_keeps_the_trial_followed_while_the_blend_speed_is_within_its_reach
     with pytest.raises(MotionManifoldError, match="stay"):
         SpeedConfig(stay=0.5)
     for reach, then in ((0.0, t[1]), (stay, t[0])):
-        driver = Driver(ctx, start, speed=SpeedConfig(feedback=False, stay=reach))
+        # (the fixture's two trials are further apart than the warp bridges: gap has its own test)
+        driver = Driver(ctx, start, speed=SpeedConfig(feedback=False, stay=reach, gap=False))
         seen: list[torch.Tensor] = []
         original = driver.controller.step
 
@@ -229,7 +261,9 @@ def test_a_ramp_given_again_starts_again_and_the_governor_resets_only_from_other
     c = syn.speed_command[0]
     assert c[10] == pytest.approx(a) and c[39] == pytest.approx(b)
     assert c[40] == pytest.approx(a) and c[50] == pytest.approx((a + b) / 2)  # the second ramp restarts
-    driver = Driver(ctx, ctx.history(Start("07_04", 0.3))[None])
+    # the governor's integral (the fixture's two trials are further apart than the warp bridges,
+    # where SpeedConfig.gap holds it at 0)
+    driver = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], speed=SpeedConfig(gap=False))
     driver.command(0, SpeedCommand(SpeedTarget.hold(a), "a"))
     for _ in range(30):
         driver.step()

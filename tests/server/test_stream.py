@@ -199,7 +199,10 @@ def test_record_saves_every_character_when_it_leaves(live: Start, tmp_path: Path
     with connect(srv.ws) as ws:
         hello(ws)
         send(ws, type="add")
-        frames(ws, 30)
+        # 30 frames that show the added character (one already on its way when the add was sent
+        # does not: on a loaded machine the recording then held 29)
+        for _ in range(30):
+            until(ws, lambda m: is_frame(m) and len(m[1]) == 2)
         send(ws, type="remove", character=1)
         until(ws, of_type("state"))
     deadline = time.monotonic() + 10

@@ -112,6 +112,10 @@ class Driver:
         "cadence_log",
         "_warped",
         "confined",
+        "_pose_offset",
+        "_pose_weight",
+        "_snap_offset",
+        "_snap_age",
     )
 
     def __init__(
@@ -153,7 +157,7 @@ class Driver:
         self._points: dict[int, ControlContext] = {}
         stats = ctx.latent.frames.stats
         self._forward = (float(stats.mean[FORWARD]), float(stats.std[FORWARD]))
-        # the training frames' root motion (standardized), what a standing character moves by
+        # the training frames' root motion (standardized), where a followed turn's recorded yaw is read
         self._root_motion = torch.as_tensor(ctx.latent.frames.Y[:, list(ROOT_MOTION)])
         # what _warp_root scales the root-motion columns by, made once (it runs every step)
         cols = list(ROOT_MOTION)
@@ -203,6 +207,19 @@ class Driver:
         self._stall = np.zeros(B, dtype=np.int64)  # steps that row has not moved on
         # the row a character stalled on a turning trial's track was last pulled to, -1: none
         self._stall_row = np.full(B, -1, dtype=np.int64)
+        # HeadingConfig.data_pose: the training frames' poses (standardized), and each character's
+        # offset of the recorded pose from the GP mean's at the row it last followed, with the
+        # weight it is added at (1 on the rows, fading to 0 after them)
+        self._data_pose = torch.as_tensor(ctx.latent.frames.Y)
+        self._pose_offset = np.zeros((B, self._data_pose.shape[1]))
+        self._pose_weight = np.zeros(B)
+        # HeadingConfig.inertia: each character's pose jump on entering a turn, veer or stop window
+        # (the last pose shown minus the new one, body columns), and the steps since (inf: none)
+        self._snap_offset = np.zeros((B, self._data_pose.shape[1]))
+        self._snap_age = np.full(B, np.inf)
+        body = np.ones(self._data_pose.shape[1], dtype=bool)
+        body[list(ROOT_MOTION)] = False
+        self._body = torch.as_tensor(body)
         self._cruise = np.full(B, np.nan)  # a heading command's speed when it commands none
         # the trial a speed-commanded character followed at the last step ("nearest"), -1: none
         self._lead = np.full(B, -1, dtype=np.int64)
@@ -230,6 +247,8 @@ class Driver:
                 self.command(b, None)
         self.net_walked.observe(self._forward_speed(self.controller.pose))
         self._observe(self.controller.pose, first=True)
+        # the pose each character was last shown in (kept under HeadingConfig.inertia)
+        self._last_pose = self.controller.pose.clone()
 
     @property
     def batch(self) -> int:
@@ -258,6 +277,7 @@ class Driver:
         for name in self._PER_CHARACTER:
             setattr(out, name, getattr(self, name)[idx].copy())
         out._meter = None if self._meter is None else self._meter.take(idx)
+        out._last_pose = self._last_pose[torch.as_tensor(idx, device=self._last_pose.device)].clone()
         where = {int(b): i for i, b in enumerate(idx)}
         out._points = {where[b]: pk for b, pk in self._points.items() if b in where}
         out.walked, out.net_walked = self.walked.take(idx), self.net_walked.take(idx)
@@ -288,6 +308,7 @@ class Driver:
         for name in self._PER_CHARACTER:
             setattr(self, name, np.concatenate([getattr(self, name), getattr(other, name)]))
         self._points.update({B + b: pk for b, pk in other._points.items()})
+        self._last_pose = torch.cat([self._last_pose, other._last_pose.to(self._last_pose)])
         self.walked.extend(other.walked)
         self.net_walked.extend(other.net_walked)
         self.rate = np.concatenate([self.rate, other.rate])
@@ -457,6 +478,7 @@ class Driver:
         ctx, n, B = self.ctx, self.ctx.n, self.batch
         x = self.controller.x
         kinds = [type(c) for c in self.commands]
+        turning_before = self.turning.copy()
         on_track = [b for b, k in enumerate(kinds) if k is TrackCommand]
         on_point = [b for b, k in enumerate(kinds) if k is PointCommand]
         on_turn, on_cruise = self._steer([b for b, k in enumerate(kinds) if k is HeadingCommand])
@@ -551,10 +573,15 @@ class Driver:
             self.span.observe(after)
         if self._meter is not None:
             self._govern_cadence(after)
+        if self.heading_cfg.data_pose:
+            frame = self._turn_pose(frame, on_turn)
         if standing:
             frame = self._stand(frame, standing)
         if on_turn and self.heading_cfg.data_yaw:
             frame = self._turn_yaw(frame, on_turn)
+        if self.heading_cfg.inertia > 0:
+            frame = self._settle(frame, on_turn, turning_before)
+            self._last_pose = frame.pose.clone()
         self.net_walked.observe(self._forward_speed(frame.pose))
         if (self.rate != 1.0).any():
             frame = self._warp_root(frame)
@@ -592,14 +619,14 @@ class Driver:
         self._warped[:] = False
 
     def _stand(self, frame: Frame, standing: list[int]) -> Frame:
-        """A standing character's root moves as its stop trial's last frame does (0.03-0.07 m/s in
-        subject 16's four stops): its state is held there, but the GP mean at that state mixes in
-        the walking frames nearby and would creep on at about 0.2 m/s. Its pose is the GP mean's."""
-        rows = torch.as_tensor(self._rows[standing] + 1)  # where the state is held (see step)
+        """A standing character's root stands still: its state is held at its stop trial's last
+        row, but the GP mean there mixes in the walking frames nearby (it crept on at about 0.2
+        m/s), and that trial's last frame itself still drifts (0.03-0.07 m/s in subject 16's four
+        stops; under a held pose a drift is a slide, and the foot lock stretched the legs after
+        it). Its pose is the GP mean's, or with HeadingConfig.data_pose the last frame's."""
         pose = frame.pose.clone()
         at = torch.as_tensor(standing, device=pose.device).unsqueeze(1)
-        cols = torch.as_tensor(ROOT_MOTION, device=pose.device)
-        pose[at, cols] = self._root_motion[rows].to(pose)
+        pose[at, self._root_cols] = -self._root_shift.to(pose)  # standardized 0 m/s, 0 rad/s
         return Frame(frame.latent, pose)
 
     def _turn_pull(self, trial: int) -> float:
@@ -608,17 +635,89 @@ class Driver:
         cfg = self.heading_cfg
         return cfg.veer_pull if self.ctx.styles[trial].kind == VEER else cfg.pull
 
-    def _turn_yaw(self, frame: Frame, on_turn: list[int]) -> Frame:
-        """HeadingConfig.data_yaw: a character on a turn (not a stop), pulled all the way to its
-        trial's next row (pull 1) and not confined this step, turns as the trial turned there: its
-        root's yaw rate is the recorded one of that row; the rest of its pose is the GP mean's."""
-        chars = [
+    def _on_rows(self, on_turn: list[int], stops: bool) -> list[int]:
+        """The characters of ``on_turn`` whose state this step is their turn trial's next row:
+        pulled all the way there (pull 1) and not confined; with ``stops``, a stop's too."""
+        kinds = (HeadingCommand, StopCommand) if stops else (HeadingCommand,)
+        return [
             b
             for b in on_turn
-            if isinstance(self.commands[b], HeadingCommand)
+            if isinstance(self.commands[b], kinds)
             and not self.confined[b]
             and self._turn_pull(int(self.turning[b])) >= 1.0
         ]
+
+    def _turn_pose(self, frame: Frame, on_turn: list[int]) -> Frame:
+        """HeadingConfig.data_pose: a character on its turn (or stop) trial's row (see _on_rows)
+        takes that row's recorded pose, as an offset from the GP mean's pose that is faded in over
+        HeadingConfig.pose_fade and, once it leaves the rows, faded out (the last offset, added
+        to the GP mean of where it goes): no jump in or out beyond the GP mean's own. The root's
+        yaw rate is left to HeadingConfig.data_yaw."""
+        chars = self._on_rows(on_turn, stops=True)
+        fade = self.heading_cfg.pose_fade * self.ctx.latent.frames.fps
+        step = 1.0 if fade <= 1.0 else 1.0 / fade
+        if chars:
+            rows = torch.as_tensor(self._rows[chars] + 1)  # where the step pulled the state (see step)
+            at = torch.as_tensor(chars, device=frame.pose.device)
+            recorded = self._data_pose[rows].to(frame.pose.device, torch.float64)
+            self._pose_offset[chars] = (recorded - frame.pose[at].double()).cpu().numpy()
+            # the root's yaw is data_yaw's: faded out after the rows, the offset of the last row's
+            # recorded yaw turned the character on (9 against 12 of 18 turn durations in range)
+            self._pose_offset[chars, YAW_RATE] = 0.0
+        on = np.zeros(self.batch, dtype=bool)
+        on[chars] = True
+        self._pose_weight = np.where(on, self._pose_weight + step, self._pose_weight - step).clip(0.0, 1.0)
+        shown = np.flatnonzero(self._pose_weight > 0)
+        if shown.size == 0:
+            return frame
+        pose = frame.pose.clone()
+        at = torch.as_tensor(shown, device=pose.device)
+        offset = self._pose_weight[shown, None] * self._pose_offset[shown]
+        pose[at] += torch.as_tensor(offset, device=pose.device, dtype=pose.dtype)
+        return Frame(frame.latent, pose)
+
+    def _settle(self, frame: Frame, on_turn: list[int], turning_before: NDArray[np.int64]) -> Frame:
+        """HeadingConfig.inertia: a character of ``on_turn`` that entered a turn, veer or stop
+        window this step (its trial is not the one of ``turning_before``) keeps the pose it was
+        last shown in, as an offset from the new pose (body columns; the root's motion is the new
+        one's) that decays smoothly to 0 over the inertia time, from the first step on; a later
+        entry starts again from the pose then shown. Under a pull below 1 (a veer's) the state
+        goes on jumping for some steps, each a share of the gap left: the offset is taken again at
+        each step until less than a tenth of the gap is left, on the same decay."""
+        pose = frame.pose
+        entered = [b for b in on_turn if self.turning[b] != turning_before[b]]
+        self._snap_age[entered] = 0.0
+        caught = [b for b in on_turn if self._snap_age[b] < self._pulled_in(int(self.turning[b]))]
+        if caught:
+            at = torch.as_tensor(caught, device=pose.device)
+            jump = (self._last_pose[at] - pose[at]).double() * self._body.to(pose.device)
+            self._snap_offset[caught] = jump.cpu().numpy()
+        steps = self.heading_cfg.inertia * self.ctx.latent.frames.fps
+        shown = np.flatnonzero(self._snap_age < steps)
+        if shown.size == 0:
+            return frame
+        s = (self._snap_age[shown] + 1.0) / (steps + 1.0)
+        decay = 1.0 - s * s * (3.0 - 2.0 * s)  # 1 -> 0, flat at both ends
+        self._snap_age[shown] += 1.0
+        pose = pose.clone()
+        at = torch.as_tensor(shown, device=pose.device)
+        offset = decay[:, None] * self._snap_offset[shown]
+        pose[at] += torch.as_tensor(offset, device=pose.device, dtype=pose.dtype)
+        return Frame(frame.latent, pose)
+
+    def _pulled_in(self, trial: int) -> int:
+        """The steps a pull onto ``trial``'s rows takes to leave less than a tenth of the gap
+        (1 for a pull of 1; 4 for a veer's 0.5; 0 without a pull)."""
+        pull = self._turn_pull(trial)
+        if pull <= 0:
+            return 0
+        return 1 if pull >= 1 else math.ceil(math.log(0.1) / math.log(1.0 - pull))
+
+    def _turn_yaw(self, frame: Frame, on_turn: list[int]) -> Frame:
+        """HeadingConfig.data_yaw: a character on a turn (not a stop), pulled all the way to its
+        trial's next row (pull 1) and not confined this step, turns as the trial turned there: its
+        root's yaw rate is the recorded one of that row (the rest of its pose: data_pose)."""
+        chars = self._on_rows(on_turn, stops=False)
         if not chars:
             return frame
         rows = torch.as_tensor(self._rows[chars] + 1)  # where the step pulled the state (see step)
@@ -911,6 +1010,16 @@ class Driver:
             w = np.where(w >= 0.5, 1.0, 0.0)
             if self.speed.stay > 0:
                 slow, fast, w = self._stay(chars, blend, slow, fast, w)
+            if self.speed.gap and self.speed.warp > 0:
+                # across a gap the warp cannot bridge, the command's nearer trial, not the blend's
+                wide, near = ctx.speeds.across_gap(command, self.speed.warp)
+                if wide.any():
+                    g_slow, g_fast, _ = ctx.speeds.bracket(command)
+                    slow, fast = np.where(wide, g_slow, slow), np.where(wide, g_fast, fast)
+                    w = np.where(wide, near, w)
+                    # the blend speed chooses nothing there: its integral would wind down to a
+                    # bound and carry over into the next command
+                    self.governor.reset(chars[wide])
             self._lead[chars] = np.where(w >= 0.5, fast, slow)
         xc = x[torch.as_tensor(chars, device=ctx.device)]
         both = torch.as_tensor(np.stack([slow, fast]), device=ctx.device)

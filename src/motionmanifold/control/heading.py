@@ -60,6 +60,21 @@ class HeadingConfig:
     # the turn trial is chosen (``choose="turn"``) by the turn it makes from the row it enters at
     # (False: the decoded yaw, and the choice by the whole trial's decoded turn)
     data_yaw: bool = True
+    # beyond the paper: the same character's pose (all but the root's yaw rate, data_yaw's) is
+    # the trial's recorded frame of that row (a stop's too, and a standing one's last frame),
+    # faded in and out over ``pose_fade`` seconds as an offset from the GP mean (whose feet slide:
+    # the GP mean along subject 16's own latents skates 0.76 against the recorded frames' 0.38);
+    # False: the GP mean's pose
+    data_pose: bool = True
+    pose_fade: float = 0.15
+    # beyond the paper: a character that enters a turn, veer or stop window has its state pulled
+    # onto that trial's rows at once, and its pose jumped (a joint moved 0.22 m in a frame on
+    # entering a walking turn, 0.5 m on a stop from a jog; the real trials' most 0.12 m). The jump
+    # is carried as an offset from the new pose that decays to 0 over ``inertia`` seconds (an
+    # inertialization, as motion matching does at its transitions); the root's motion, and so
+    # every control decision, is left as it is. 0: off. 0.1 s against 0.25: the same pops gone,
+    # less skating added (a held pose on a moving root slides its feet; bench_turning.py)
+    inertia: float = 0.1
 
     def __post_init__(self) -> None:
         if not (0 <= self.within < self.engage < self.sharp <= 180):
@@ -74,6 +89,10 @@ class HeadingConfig:
             raise MotionManifoldError(f"heading choose must be speed or turn (band >= 0), got {self}")
         if not (0.0 <= self.pull <= 1.0 and 0.0 <= self.veer_pull <= 1.0):
             raise MotionManifoldError(f"heading pulls must be in [0, 1], got {self.pull}, {self.veer_pull}")
+        if not (self.pose_fade >= 0 and self.inertia >= 0):
+            raise MotionManifoldError(
+                f"heading pose_fade and inertia must be >= 0 s, got {self.pose_fade}, {self.inertia}"
+            )
         if self.ahead < 1 or self.stall < 1:
             raise MotionManifoldError(f"a turn window moves on by >= 1 row after >= 1 step, got {self}")
 

@@ -76,6 +76,13 @@ class SpeedConfig:
     # within the real trials' most at 31 against 35 and settling within 1.5 s 32 against 33: a
     # trade, hence off (README, "Between the trials")
     stay: float = 0.0
+    # "nearest" only, beyond the paper: a command between two trials further apart than the warp
+    # covers from either side (subject 16: no straight trial between the 1.70 m/s walk and the
+    # 2.67 m/s jog) follows the trial nearer the command (by ratio), warped, instead of the one
+    # nearer the governor's blend speed: there the blend speed swings about the midpoint, and the
+    # character changed between a walk and a jog every 0.5 s at 2.2 m/s (the jog's largest joint
+    # move 0.67 m in a frame, the real trials' most 0.12). False: the blend speed's, always
+    gap: bool = True
     # like SynthesisConfig.track_gain for a trial: each new state moves this fraction of the way
     # to the blend of the two windows' next rows (0: DYN alone)
     pull: float = 0.0
@@ -277,6 +284,17 @@ class SpeedMap:
         w = np.where(span > 0, (v - s[lo]) / np.where(span > 0, span, 1.0), 0.0)
         t = np.asarray(self.tracks)
         return t[lo], t[hi], w
+
+    def across_gap(self, speed: Array, reach: float) -> tuple[NDArray[np.bool_], Array]:
+        """For each speed (B,): whether it lies between two trials further apart than a time warp
+        of +-``reach`` covers from either side ((1 + reach) slower < (1 - reach) faster), and
+        there the weight (0 or 1) of the faster one: 1 where it is the nearer by ratio."""
+        s = np.asarray(self.speeds)
+        v = np.asarray(speed, dtype=np.float64)
+        hi = np.clip(np.searchsorted(s, v, side="right"), 1, len(s) - 1)
+        slow, fast = s[hi - 1], s[hi]
+        wide = (slow < v) & (v < fast) & ((1.0 + reach) * slow < (1.0 - reach) * fast)
+        return wide, np.where(fast * slow < v * v, 1.0, 0.0)  # fast / v < v / slow
 
 
 class WalkedSpeed:

@@ -44,6 +44,15 @@ def mean_jerk(motion: Motion) -> float:
     return float(np.linalg.norm(jerk, axis=-1).mean())
 
 
+def largest_pose_change(motion: Motion) -> float:
+    """The largest frame-to-frame move of any joint relative to the root (m): a pose that pops
+    shows here, however smooth the root (0 for a single frame)."""
+    if motion.n_frames < 2:
+        return 0.0
+    local = motion.joint_positions() - motion.root_positions[:, None, :]
+    return float(np.linalg.norm(np.diff(local, axis=0), axis=-1).max())
+
+
 def motion_quality(motion: Motion) -> MotionQuality:
     return MotionQuality(foot_skating(motion), mean_jerk(motion))
 

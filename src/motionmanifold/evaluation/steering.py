@@ -32,7 +32,7 @@ from ..features.frames import PoseFrames
 from ..mocap.kinematics import windowed_speed
 from ..mocap.motion import Motion
 from .experiments import TrialLabeller
-from .metrics import foot_skating
+from .metrics import foot_skating, largest_pose_change
 
 Array = NDArray[np.float64]
 
@@ -123,12 +123,9 @@ class GaitSample:
 
     @classmethod
     def of(cls, motion: Motion) -> GaitSample:
-        pos = motion.joint_positions()
         speed = motion.mean_forward_speed()
         period = stride_period(motion)
-        local = pos - motion.root_positions[:, None, :]
-        change = float(np.linalg.norm(np.diff(local, axis=0), axis=-1).max()) if len(pos) > 1 else 0.0
-        return cls(speed, speed * period, 120.0 / period, foot_skating(motion), change)
+        return cls(speed, speed * period, 120.0 / period, foot_skating(motion), largest_pose_change(motion))
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,9 @@ straight walking", CMU subject 16)
 - held styles: default control (``hold``) from each trial's style: the mean speed and the heading
   drift over the synthesis against the trial's own;
 - gait changes: a speed step from a walk to a run and back, the time until the trailing 1-s speed
-  is within 10% of the command, frames off the manifold, and the foot skating around the change.
+  is within 10% of the command, frames off the manifold, and the foot skating around the change;
+- the README's sequence (walk, a 90-degree turn, jog, stop): foot skating, jerk and the largest
+  frame-to-frame joint move (relative to the root) of each part, against the real trials'.
 
 Headings and speeds come from the decoded motion (its root), not from the controller's estimates.
 """
@@ -19,6 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +35,7 @@ from ..control.styles import STOP, STRAIGHT, TURN, TrialStyle, nearest_in_speed,
 from ..control.synthesis import SynthesisConfig, synthesize
 from ..features.footlock import foot_lock
 from ..mocap.motion import Motion
-from .metrics import foot_skating
+from .metrics import foot_skating, largest_pose_change, mean_jerk
 from .speed import settling_time
 from .steering import window_speed
 
@@ -255,6 +258,73 @@ STEERING_SEQUENCE = (
     (660, 2.2, "heading=-45"),
     (900, 1.3, ""),
 )
+
+
+# the README's GIF: walk at 1 m/s, turn 90 degrees left, jog at 2.2 m/s, stop (frame, control,
+# the part's name) at 60 Hz, 15 s in all
+SEQUENCE = (
+    (60, "speed=1.0", "walk"),
+    (180, "speed=1.0,turn=90", "turn"),
+    (420, "speed=2.2", "jog"),
+    (660, "stop", "stop"),
+)
+SEQUENCE_FRAMES = 900
+
+
+@dataclass(frozen=True)
+class SequencePart:
+    """One part of SEQUENCE, from its command to the next: foot skating, mean jerk (m/s^3) and
+    the largest frame-to-frame joint move relative to the root (m), and at which frame."""
+
+    name: str
+    first: int
+    last: int  # exclusive
+    skating: float
+    jerk: float
+    pose_change: float
+    at: int
+
+
+def sequence_parts(ctx: SynthesisContext, config: SynthesisConfig) -> tuple[list[SequencePart], Motion]:
+    """SEQUENCE synthesized from the straight walk nearest 1 m/s (speeds within the data's
+    range), each part measured; also returns the motion."""
+    from ..control.schedule import parse_control
+
+    f = ctx.latent.frames
+    scale = f.fps / 60.0
+    firsts = [round(k * scale) for k, _, _ in SEQUENCE]
+    plan = []
+    for k, (_, control, _) in zip(firsts, SEQUENCE, strict=True):
+        if control.startswith("speed="):
+            speed, _, rest = control[len("speed=") :].partition(",")
+            control = f"speed={within_range(ctx, float(speed)):g}" + (f",{rest}" if rest else "")
+        plan.append(parse_control(f"{k}:{control}"))
+    frames = round(SEQUENCE_FRAMES * scale)
+    syn = synthesize(ctx, [_straight_start(ctx.styles, 1.0)], [plan], replace(config, frames=frames))
+    motion = f.decode(syn.poses[0])
+    out = []
+    for (a, b), (_, _, name) in zip(pairwise([*firsts, frames]), SEQUENCE, strict=True):
+        part = motion.slice(a - 1, b)  # from the frame before the command: its first change counts
+        local = part.joint_positions() - part.root_positions[:, None, :]
+        steps = np.linalg.norm(np.diff(local, axis=0), axis=-1).max(axis=1)
+        out.append(
+            SequencePart(
+                name,
+                a,
+                b,
+                foot_skating(part),
+                mean_jerk(part),
+                largest_pose_change(part),
+                a + int(steps.argmax()),
+            )
+        )
+    return out, motion
+
+
+def real_pose_changes(ctx: SynthesisContext) -> Array:
+    """Each training trial's largest frame-to-frame joint move relative to the root (m)."""
+    f = ctx.latent.frames
+    return np.asarray([largest_pose_change(f.decode_trial(name)) for name in f.names])
 
 
 def within_range(ctx: SynthesisContext, speed: float) -> float:

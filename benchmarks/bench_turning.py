@@ -3,6 +3,7 @@ hold, and do walk <-> run speed changes work?
 
     python benchmarks/bench_turning.py RUN [--recipe tracking] [--variant full] [--seconds 60]
         [--speeds 1.0 1.6 2.2] [--lead 0.3] [--engage 10] [--sharp 60] [--pull P] [--veer-pull P] [--ahead 1]
+        [--enter S]
         [--figures DIR]
         [--skip-held] [--decoded-yaw] [--gp-pose] [--pose-fade S] [--inertia S] [--no-gap]
         [--top-pull P] [--cadence G]
@@ -11,11 +12,12 @@ hold, and do walk <-> run speed changes work?
 RUN holds a fitted manifold of subject 16 (or any data with turning trials) and a trained DYN.
 Printed (aims of the issue "Beyond straight walking" in brackets):
 - the real 90-degree turns: per trial its speed, heading change, duration (10% -> 90% of the
-  change) and foot skating over the turn (+-0.25 s);
+  change), foot skating over the turn (+-0.25 s), stride and cadence over the turn +-1 s;
 - commanded turns of +-90 degrees at each speed (default 1.0, 1.6, 2.2 m/s) after 2 s of straight
   walking: the heading change reached (aim: within 10 degrees of the command), the duration (aim:
   within the range of the real turns of that speed class) and skating (aim: no worse than the real
-  turns' of that class), frames off the manifold;
+  turns' of that class), frames off the manifold, stride and cadence (over the turn +-1 s; shown
+  against the real turns' range of that class, not an aim of the issue);
 - held styles: default control (hold) from each trial (not the stops) for --seconds: the mean speed
   against the trial's (aim: within 10%) and, for straight trials, the heading drift (aim: 10 degrees);
 - gait changes 1.0 -> 3.0 -> 1.0 m/s: seconds until the trailing 1-s speed is within 10% of the
@@ -74,6 +76,7 @@ def main() -> None:
     ap.add_argument("--pull", type=float, default=HeadingConfig.pull)
     ap.add_argument("--veer-pull", type=float, default=HeadingConfig.veer_pull)
     ap.add_argument("--ahead", type=int, default=HeadingConfig.ahead)
+    ap.add_argument("--enter", type=float, default=HeadingConfig.enter, help="HeadingConfig.enter")
     ap.add_argument("--figures", type=Path, default=None)
     ap.add_argument("--skip-held", action="store_true")
     ap.add_argument("--choose", default=HeadingConfig.choose, choices=["speed", "turn"])
@@ -119,6 +122,7 @@ def main() -> None:
         pull=args.pull,
         veer_pull=args.veer_pull,
         ahead=args.ahead,
+        enter=args.enter,
         choose=args.choose,
         band=args.band,
         data_yaw=not args.decoded_yaw,
@@ -144,11 +148,14 @@ def main() -> None:
     )
 
     real = real_turns(ctx)
-    print("\nreal 90-degree turns: trial, speed m/s, change deg, duration s, skating (feet locked)")
+    print(
+        "\nreal 90-degree turns: trial, speed m/s, change deg, duration s, skating (feet locked), "
+        "stride m, cadence steps/min"
+    )
     for s in real:
         print(
             f"  {s.name}  {s.speed:.2f}  {s.reached:+6.1f}  {s.duration:.2f}  {s.skating:.2f} "
-            f"({s.skating_locked:.2f})"
+            f"({s.skating_locked:.2f})  {s.stride:.2f}  {s.cadence:.0f}"
         )
 
     t0 = time.perf_counter()
@@ -156,9 +163,10 @@ def main() -> None:
     seconds = time.perf_counter() - t0
     print(
         f"\ncommanded turns ({seconds:.1f} s): command, reached deg, error, duration s [real range], "
-        "skating [real max], with the feet locked (synthesize --foot-lock), off-manifold frames"
+        "skating [real max], with the feet locked (synthesize --foot-lock), off-manifold frames, "
+        "stride m and cadence steps/min [real range]"
     )
-    ok_heading = ok_duration = ok_skating = ok_locked = 0
+    ok_heading = ok_duration = ok_skating = ok_locked = ok_gait = 0
     for s in samples:
         cls = speed_class(real, s.speed)
         d_lo, d_hi = min(c.duration for c in cls), max(c.duration for c in cls)
@@ -167,14 +175,23 @@ def main() -> None:
         ok_duration += d_lo <= s.duration <= d_hi
         ok_skating += s.skating <= sk
         ok_locked += s.skating_locked <= sk
+        st = [c.stride for c in cls if np.isfinite(c.stride)]
+        ca = [c.cadence for c in cls if np.isfinite(c.cadence)]
+        gait = (
+            f"{s.stride:.2f} [{min(st):.2f}-{max(st):.2f}]  {s.cadence:.0f} [{min(ca):.0f}-{max(ca):.0f}]"
+            if st and ca
+            else f"{s.stride:.2f}  {s.cadence:.0f}"
+        )
+        ok_gait += bool(st and ca) and min(st) <= s.stride <= max(st) and min(ca) <= s.cadence <= max(ca)
         print(
             f"  {s.name:16s} {s.reached:+7.1f} {s.error:+7.1f}  {s.duration:.2f} [{d_lo:.2f}-{d_hi:.2f}]"
-            f"  {s.skating:.2f} [{sk:.2f}]  {s.skating_locked:.2f}  {s.off_manifold}"
+            f"  {s.skating:.2f} [{sk:.2f}]  {s.skating_locked:.2f}  {s.off_manifold}  {gait}"
         )
     n = len(samples)
     print(
         f"  heading within 10 deg: {ok_heading}/{n}; duration in the real range: {ok_duration}/{n}; "
-        f"skating no worse than the real turns': {ok_skating}/{n} ({ok_locked}/{n} with the feet locked)"
+        f"skating no worse than the real turns': {ok_skating}/{n} ({ok_locked}/{n} with the feet locked); "
+        f"stride and cadence in the real range: {ok_gait}/{n}"
     )
     print(f"  mean |error| {np.mean([abs(s.error) for s in samples]):.1f} deg")
 

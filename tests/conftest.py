@@ -29,12 +29,16 @@ def _real_data_dir() -> Path:
     return Path(env) if env else REPO.parent / "shared" / "data" / "cmu" / "07"
 
 
+def _subject_dir(d: Path, subject: str, variable: str) -> Path:
+    """``d`` if it holds the subject's skeleton; otherwise the test fails, naming the variable."""
+    if not (d / f"{subject}.asf").is_file():
+        pytest.fail(f"real CMU data (subject {subject}) not found at {d}; set {variable} to its folder")
+    return d
+
+
 @pytest.fixture(scope="session")
 def data_dir() -> Path:
-    d = _real_data_dir()
-    if not (d / "07.asf").is_file():
-        pytest.fail(f"real CMU data not found at {d}; set MOTIONMANIFOLD_DATA to the subject-07 folder")
-    return d
+    return _subject_dir(_real_data_dir(), "07", "MOTIONMANIFOLD_DATA")
 
 
 @pytest.fixture(scope="session")
@@ -140,7 +144,12 @@ def trained(trained_run: Path) -> TrainedDynamics:
 
 def _subject16_dir() -> Path:
     env = os.environ.get("MOTIONMANIFOLD_DATA16")
-    return Path(env) if env else _real_data_dir().parent / "16"
+    return _subject_dir(Path(env) if env else _real_data_dir().parent / "16", "16", "MOTIONMANIFOLD_DATA16")
+
+
+@pytest.fixture(scope="session")
+def subject16_dir() -> Path:
+    return _subject16_dir()
 
 
 # straight walks at two speeds, a 90-degree turn to each side and a veer (CMU subject 16)
@@ -153,8 +162,6 @@ def _subject16_run(factory: pytest.TempPathFactory, name: str, trials: tuple[str
     from motionmanifold.mocap.amc import read_amc
 
     d = _subject16_dir()
-    if not (d / "16.asf").is_file():
-        pytest.fail(f"CMU subject 16 not found at {d}; set MOTIONMANIFOLD_DATA16 to its folder")
     asf = read_asf(d / "16.asf")
     motions = sorted(
         (read_amc(d / f"{t}.amc", asf).resample(60.0) for t in trials),

@@ -4,7 +4,8 @@ straight walking", CMU subject 16)
 - turns: from a straight walk at a speed, a commanded turn of +-90 degrees: the heading change
   reached (the mean heading over the last 0.5 s against the heading when the command came), its
   error, the turn's duration (from 10% to 90% of the change, the same measure on the real trials),
-  foot skating during the turn (that span with 0.25 s either side) and frames off the manifold;
+  foot skating during the turn (that span with 0.25 s either side), stride and cadence (the span
+  with 1 s either side) and frames off the manifold;
 - real turns: the same duration and skating on the training trials that turn 90 degrees;
 - held styles: default control (``hold``) from each trial's style: the mean speed and the heading
   drift over the synthesis against the trial's own;
@@ -37,11 +38,12 @@ from ..features.footlock import foot_lock
 from ..mocap.motion import Motion
 from .metrics import foot_skating, largest_pose_change, mean_jerk
 from .speed import settling_time
-from .steering import window_speed
+from .steering import stride_period, window_speed
 
 Array = NDArray[np.float64]
 
 MARGIN = 0.25  # seconds either side of a turn's span that its skating is measured over
+GAIT_MARGIN = 1.0  # seconds either side of it that its stride and cadence are (two strides or so)
 
 
 def unwrapped_headings(motion: Motion) -> Array:
@@ -60,6 +62,17 @@ def turn_span(heading: Array, first: int, tail: int) -> tuple[float, int, int]:
     a = first + int(np.argmax(progress >= 0.1))
     b = first + int(np.argmax(progress >= 0.9))
     return change, a, max(a, b)
+
+
+def gait_between(motion: Motion, a: int, b: int) -> tuple[float, float]:
+    """Stride length (m) and cadence (steps a minute) of frames a..b and GAIT_MARGIN seconds
+    either side (steering.stride_period, its forward speed); NaN where no stride shows. Strides
+    from 0.35 s: subject 16's runs stride in 0.47 s (257 steps a minute), below the 0.6 s that
+    suits walks, and were read as two strides."""
+    m = round(GAIT_MARGIN * motion.fps)
+    part = motion.slice(max(0, a - m), min(motion.n_frames, b + m + 1))
+    period = stride_period(part, shortest=0.35, longest=1.5)
+    return part.mean_forward_speed() * period, 120.0 / period
 
 
 def skating_between(motion: Motion, a: int, b: int) -> float:
@@ -82,6 +95,8 @@ class TurnSample:
     skating: float
     off_manifold: int = 0
     skating_locked: float = float("nan")  # the same span with the feet locked (features.footlock)
+    stride: float = float("nan")  # m, over the span and GAIT_MARGIN either side
+    cadence: float = float("nan")  # steps a minute, the same
 
     @property
     def error(self) -> float:
@@ -97,6 +112,7 @@ def real_turns(ctx: SynthesisContext) -> list[TurnSample]:
         motion = f.decode_trial(f.names[k])
         change, a, b = turn_span(unwrapped_headings(motion), 0, tail)
         s = ctx.styles[k]
+        stride, cadence = gait_between(motion, a, b)
         out.append(
             TurnSample(
                 s.name,
@@ -106,6 +122,8 @@ def real_turns(ctx: SynthesisContext) -> list[TurnSample]:
                 (b - a) / f.fps,
                 skating_between(motion, a, b),
                 skating_locked=skating_between(foot_lock(motion), a, b),
+                stride=stride,
+                cadence=cadence,
             )
         )
     return out
@@ -144,6 +162,7 @@ def turns(
         motion = ctx.latent.frames.decode(syn.poses[b])
         motions.append(motion)
         change, lo, hi = turn_span(unwrapped_headings(motion), switch, tail)
+        stride, cadence = gait_between(motion, lo, hi)
         out.append(
             TurnSample(
                 f"{v:g} m/s, {a:+g}",
@@ -154,6 +173,8 @@ def turns(
                 skating_between(motion, lo, hi),
                 int(syn.off_manifold[b].sum()),
                 skating_between(foot_lock(motion), lo, hi),
+                stride,
+                cadence,
             )
         )
     return out, motions, switch

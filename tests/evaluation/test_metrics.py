@@ -12,7 +12,13 @@ from motionmanifold.evaluation.experiments import (
     _ratio_matrix,
     real_reference,
 )
-from motionmanifold.evaluation.metrics import foot_skating, mean_jerk, motion_quality, npss
+from motionmanifold.evaluation.metrics import (
+    foot_skating,
+    largest_pose_change,
+    mean_jerk,
+    motion_quality,
+    npss,
+)
 from motionmanifold.features.frames import PoseFrames
 from motionmanifold.manifold.io import Manifold
 from motionmanifold.mocap.dataset import MocapDataset
@@ -44,6 +50,24 @@ def test_jerk(dataset60: MocapDataset) -> None:
         root_positions=m.root_positions[:1] + np.outer(np.arange(n) / m.fps, [0.0, 0.0, 1.0]),
     )
     assert mean_jerk(still) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_largest_pose_change_is_a_joints_move_relative_to_the_root(dataset60: MocapDataset) -> None:
+    m = dataset60["07_01"].slice(0, 120)
+    real = largest_pose_change(m)
+    assert 0.0 < real < 0.12  # a real walk's limbs move a few cm a frame
+    # the root moved elsewhere, as fast as it likes: the same
+    gliding = replace(m, root_positions=m.root_positions * 3.0 + 5.0)
+    assert largest_pose_change(gliding) == pytest.approx(real)
+    # a pose held for a second, then swapped for another in one frame: a pop, and nothing else
+    rotations = m.rotations.copy()
+    rotations[:60] = m.rotations[0]
+    rotations[60:] = m.rotations[60]
+    popped = replace(m, rotations=rotations)
+    local = m.joint_positions() - m.root_positions[:, None, :]
+    jump = float(np.linalg.norm(local[60] - local[0], axis=-1).max())
+    assert jump > real and largest_pose_change(popped) == pytest.approx(jump)
+    assert largest_pose_change(m.slice(0, 1)) == 0.0
 
 
 def test_npss() -> None:

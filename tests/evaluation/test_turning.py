@@ -11,8 +11,16 @@ import pytest
 from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.synthesis import SynthesisConfig
 from motionmanifold.dynamics.run import load_trained
+from motionmanifold.evaluation.metrics import largest_pose_change
 from motionmanifold.evaluation.steering import stride_period
-from motionmanifold.evaluation.turning import gait_between, real_turns, turn_span, turns
+from motionmanifold.evaluation.turning import (
+    SEQUENCE,
+    gait_between,
+    real_turns,
+    sequence_parts,
+    turn_span,
+    turns,
+)
 from motionmanifold.mocap.amc import read_amc
 from motionmanifold.mocap.asf import read_asf
 
@@ -54,3 +62,14 @@ def test_gait_between_reads_runs_and_walks(subject16_dir: Path, trial: str, step
     assert stride == pytest.approx(m.mean_forward_speed() * 120.0 / cadence)
     if steps > 200:
         assert 120.0 / stride_period(m) == pytest.approx(steps / 2, rel=0.1)
+
+
+def test_the_readmes_sequence_is_measured_part_by_part(stopping_run: Path) -> None:
+    ctx = SynthesisContext.for_trained(load_trained(stopping_run, recipe="tracking"))
+    parts, motion = sequence_parts(ctx, SynthesisConfig())
+    assert [p.name for p in parts] == [name for _, _, name in SEQUENCE] and motion.n_frames == 900
+    assert [p.first for p in parts] == [60, 180, 420, 660] and [p.last for p in parts] == [180, 420, 660, 900]
+    for p in parts:
+        part = motion.slice(p.first - 1, p.last)  # from the frame before its command
+        assert p.pose_change == pytest.approx(largest_pose_change(part)) and p.first <= p.at < p.last
+        assert math.isfinite(p.skating) and p.jerk > 0

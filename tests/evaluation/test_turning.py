@@ -67,7 +67,7 @@ def test_gait_between_reads_runs_and_walks(subject16_dir: Path, trial: str, step
 def test_the_readmes_sequence_is_measured_part_by_part(stopping_run: Path) -> None:
     ctx = SynthesisContext.for_trained(load_trained(stopping_run, recipe="tracking"))
     parts, motion = sequence_parts(ctx, SynthesisConfig())
-    assert [p.name for p in parts] == [name for _, _, name in SEQUENCE] and motion.n_frames == 900
+    assert [p.name for p in parts] == [name for *_, name in SEQUENCE] and motion.n_frames == 900
     assert [p.first for p in parts] == [60, 180, 420, 660] and [p.last for p in parts] == [180, 420, 660, 900]
     for p in parts:
         part = motion.slice(p.first - 1, p.last)  # from the frame before its command

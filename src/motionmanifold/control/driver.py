@@ -95,6 +95,16 @@ class StopCommand:
 Command = TrackCommand | PointCommand | SpeedCommand | HeadingCommand | StopCommand | None
 
 
+def _shifted(frame: Frame, chars: NDArray[np.int64], offset: Array) -> Frame:
+    """``frame`` with ``offset`` (len(chars), D) added to the poses of characters ``chars``."""
+    if chars.size == 0:
+        return frame
+    pose = frame.pose.clone()
+    at = torch.as_tensor(chars, device=pose.device)
+    pose[at] += torch.as_tensor(offset, device=pose.device, dtype=pose.dtype)
+    return Frame(frame.latent, pose)
+
+
 class Driver:
     # per-character state arrays (B,) that take and extend carry as they are
     _PER_CHARACTER = (
@@ -157,8 +167,6 @@ class Driver:
         self._points: dict[int, ControlContext] = {}
         stats = ctx.latent.frames.stats
         self._forward = (float(stats.mean[FORWARD]), float(stats.std[FORWARD]))
-        # the training frames' root motion (standardized), where a followed turn's recorded yaw is read
-        self._root_motion = torch.as_tensor(ctx.latent.frames.Y[:, list(ROOT_MOTION)])
         # what _warp_root scales the root-motion columns by, made once (it runs every step)
         cols = list(ROOT_MOTION)
         self._root_cols = torch.as_tensor(cols, device=ctx.device)
@@ -207,9 +215,9 @@ class Driver:
         self._stall = np.zeros(B, dtype=np.int64)  # steps that row has not moved on
         # the row a character stalled on a turning trial's track was last pulled to, -1: none
         self._stall_row = np.full(B, -1, dtype=np.int64)
-        # HeadingConfig.data_pose: the training frames' poses (standardized), and each character's
-        # offset of the recorded pose from the GP mean's at the row it last followed, with the
-        # weight it is added at (1 on the rows, fading to 0 after them)
+        # HeadingConfig.data_pose and data_yaw: the training frames' poses (standardized), and
+        # each character's offset of the recorded pose from the GP mean's at the row it last
+        # followed, with the weight it is added at (1 on the rows, fading to 0 after them)
         self._data_pose = torch.as_tensor(ctx.latent.frames.Y)
         self._pose_offset = np.zeros((B, self._data_pose.shape[1]))
         self._pose_weight = np.zeros(B)
@@ -654,6 +662,8 @@ class Driver:
         to the GP mean of where it goes): no jump in or out beyond the GP mean's own. The root's
         yaw rate is left to HeadingConfig.data_yaw."""
         chars = self._on_rows(on_turn, stops=True)
+        if not chars and not self._pose_weight.any():
+            return frame  # no one on the rows, nor fading out of them
         fade = self.heading_cfg.pose_fade * self.ctx.latent.frames.fps
         step = 1.0 if fade <= 1.0 else 1.0 / fade
         if chars:
@@ -668,13 +678,7 @@ class Driver:
         on[chars] = True
         self._pose_weight = np.where(on, self._pose_weight + step, self._pose_weight - step).clip(0.0, 1.0)
         shown = np.flatnonzero(self._pose_weight > 0)
-        if shown.size == 0:
-            return frame
-        pose = frame.pose.clone()
-        at = torch.as_tensor(shown, device=pose.device)
-        offset = self._pose_weight[shown, None] * self._pose_offset[shown]
-        pose[at] += torch.as_tensor(offset, device=pose.device, dtype=pose.dtype)
-        return Frame(frame.latent, pose)
+        return _shifted(frame, shown, self._pose_weight[shown, None] * self._pose_offset[shown])
 
     def _settle(self, frame: Frame, on_turn: list[int], turning_before: NDArray[np.int64]) -> Frame:
         """HeadingConfig.inertia: a character of ``on_turn`` that entered a turn, veer or stop
@@ -699,11 +703,7 @@ class Driver:
         s = (self._snap_age[shown] + 1.0) / (steps + 1.0)
         decay = 1.0 - s * s * (3.0 - 2.0 * s)  # 1 -> 0, flat at both ends
         self._snap_age[shown] += 1.0
-        pose = pose.clone()
-        at = torch.as_tensor(shown, device=pose.device)
-        offset = decay[:, None] * self._snap_offset[shown]
-        pose[at] += torch.as_tensor(offset, device=pose.device, dtype=pose.dtype)
-        return Frame(frame.latent, pose)
+        return _shifted(frame, shown, decay[:, None] * self._snap_offset[shown])
 
     def _pulled_in(self, trial: int) -> int:
         """The steps a pull onto ``trial``'s rows takes to leave less than a tenth of the gap
@@ -723,7 +723,7 @@ class Driver:
         rows = torch.as_tensor(self._rows[chars] + 1)  # where the step pulled the state (see step)
         pose = frame.pose.clone()
         at = torch.as_tensor(chars, device=pose.device)
-        pose[at, YAW_RATE] = self._root_motion[rows, ROOT_MOTION.index(YAW_RATE)].to(pose)
+        pose[at, YAW_RATE] = self._data_pose[rows, YAW_RATE].to(pose)
         return Frame(frame.latent, pose)
 
     def _warp_tracks(

@@ -272,12 +272,17 @@ class SpeedMap:
                 "(--extrapolate to try anyway)"
             )
 
+    def _upper(self, speed: Array) -> NDArray[np.intp]:
+        """The index (into ``speeds``) of the faster of the two trials that bracket each speed (the
+        end pair's beyond the range)."""
+        return np.clip(np.searchsorted(self.speeds, speed, side="right"), 1, len(self.speeds) - 1)
+
     def bracket(self, speed: Array) -> tuple[NDArray[np.int64], NDArray[np.int64], Array]:
         """For each speed (B,): the slower and faster bracketing tracks and the faster one's weight
         (in [0, 1] inside the range; beyond it, the end pair's weight extrapolated linearly)."""
         s = np.asarray(self.speeds)
         v = np.asarray(speed, dtype=np.float64)
-        hi = np.clip(np.searchsorted(s, v, side="right"), 1, len(s) - 1)
+        hi = self._upper(v)
         lo = hi - 1
         # equal speeds of two trials: weight 0, the slower one
         span = s[hi] - s[lo]
@@ -291,7 +296,7 @@ class SpeedMap:
         there the weight (0 or 1) of the faster one: 1 where it is the nearer by ratio."""
         s = np.asarray(self.speeds)
         v = np.asarray(speed, dtype=np.float64)
-        hi = np.clip(np.searchsorted(s, v, side="right"), 1, len(s) - 1)
+        hi = self._upper(v)
         slow, fast = s[hi - 1], s[hi]
         wide = (slow < v) & (v < fast) & ((1.0 + reach) * slow < (1.0 - reach) * fast)
         return wide, np.where(fast * slow < v * v, 1.0, 0.0)  # fast / v < v / slow

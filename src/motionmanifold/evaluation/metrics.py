@@ -44,13 +44,16 @@ def mean_jerk(motion: Motion) -> float:
     return float(np.linalg.norm(jerk, axis=-1).mean())
 
 
-def largest_pose_change(motion: Motion) -> float:
-    """The largest frame-to-frame move of any joint relative to the root (m): a pose that pops
-    shows here, however smooth the root (0 for a single frame)."""
-    if motion.n_frames < 2:
-        return 0.0
+def pose_changes(motion: Motion) -> Array:
+    """(N - 1,) each frame's largest move of any joint from the frame before, relative to the
+    root (m): a pose that pops shows here, however smooth the root."""
     local = motion.joint_positions() - motion.root_positions[:, None, :]
-    return float(np.linalg.norm(np.diff(local, axis=0), axis=-1).max())
+    return np.asarray(np.linalg.norm(np.diff(local, axis=0), axis=-1).max(axis=1), dtype=np.float64)
+
+
+def largest_pose_change(motion: Motion) -> float:
+    """The largest of :func:`pose_changes` (0 for a single frame)."""
+    return float(pose_changes(motion).max()) if motion.n_frames > 1 else 0.0
 
 
 def motion_quality(motion: Motion) -> MotionQuality:

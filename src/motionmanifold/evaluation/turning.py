@@ -36,7 +36,7 @@ from ..control.styles import STOP, STRAIGHT, TURN, TrialStyle, nearest_in_speed,
 from ..control.synthesis import SynthesisConfig, synthesize
 from ..features.footlock import foot_lock
 from ..mocap.motion import Motion
-from .metrics import foot_skating, largest_pose_change, mean_jerk
+from .metrics import foot_skating, largest_pose_change, mean_jerk, pose_changes
 from .speed import settling_time
 from .steering import stride_period, window_speed
 
@@ -270,8 +270,8 @@ def gait_changes(
     return out, syn.speed_command[0], speed
 
 
-# the sequence the steering figure and the README's GIF show: walk, turn left, jog, turn right
-# towards an absolute heading, walk (frame, control) at 60 Hz
+# the sequence the steering figure shows: walk, turn left, jog, turn right towards an absolute
+# heading, walk (frame, speed, control beside it) at 60 Hz
 STEERING_SEQUENCE = (
     (60, 1.0, ""),
     (180, 1.0, "turn=90"),
@@ -281,15 +281,28 @@ STEERING_SEQUENCE = (
 )
 
 
-# the README's GIF: walk at 1 m/s, turn 90 degrees left, jog at 2.2 m/s, stop (frame, control,
-# the part's name) at 60 Hz, 15 s in all
+# the README's GIF: walk at 1 m/s, turn 90 degrees left, jog at 2.2 m/s, stop (frame, speed,
+# control beside it, as STEERING_SEQUENCE, and the part's name) at 60 Hz, 15 s in all
 SEQUENCE = (
-    (60, "speed=1.0", "walk"),
-    (180, "speed=1.0,turn=90", "turn"),
-    (420, "speed=2.2", "jog"),
-    (660, "stop", "stop"),
+    (60, 1.0, "", "walk"),
+    (180, 1.0, "turn=90", "turn"),
+    (420, 2.2, "", "jog"),
+    (660, None, "stop", "stop"),
 )
 SEQUENCE_FRAMES = 900
+
+
+def _scheduled(
+    ctx: SynthesisContext, steps: Sequence[tuple[int, float | None, str]]
+) -> list[tuple[int, str]]:
+    """(frame at the data's rate, control spec) for each (frame at 60 Hz, speed or None, control
+    beside it), its speed moved within the range speed control accepts."""
+    fps = ctx.latent.frames.fps
+    out = []
+    for k, v, extra in steps:
+        spec = [] if v is None else [f"speed={within_range(ctx, v):g}"]
+        out.append((round(k * fps / 60.0), ",".join(spec + ([extra] if extra else []))))
+    return out
 
 
 @dataclass(frozen=True)
@@ -312,31 +325,19 @@ def sequence_parts(ctx: SynthesisContext, config: SynthesisConfig) -> tuple[list
     from ..control.schedule import parse_control
 
     f = ctx.latent.frames
-    scale = f.fps / 60.0
-    firsts = [round(k * scale) for k, _, _ in SEQUENCE]
-    plan = []
-    for k, (_, control, _) in zip(firsts, SEQUENCE, strict=True):
-        if control.startswith("speed="):
-            speed, _, rest = control[len("speed=") :].partition(",")
-            control = f"speed={within_range(ctx, float(speed)):g}" + (f",{rest}" if rest else "")
-        plan.append(parse_control(f"{k}:{control}"))
-    frames = round(SEQUENCE_FRAMES * scale)
+    steps = _scheduled(ctx, [(k, v, extra) for k, v, extra, _ in SEQUENCE])
+    plan = [parse_control(f"{k}:{spec}") for k, spec in steps]
+    frames = round(SEQUENCE_FRAMES * f.fps / 60.0)
     syn = synthesize(ctx, [_straight_start(ctx.styles, 1.0)], [plan], replace(config, frames=frames))
     motion = f.decode(syn.poses[0])
     out = []
-    for (a, b), (_, _, name) in zip(pairwise([*firsts, frames]), SEQUENCE, strict=True):
+    firsts = [k for k, _ in steps]
+    for (a, b), (*_, name) in zip(pairwise([*firsts, frames]), SEQUENCE, strict=True):
         part = motion.slice(a - 1, b)  # from the frame before the command: its first change counts
-        local = part.joint_positions() - part.root_positions[:, None, :]
-        steps = np.linalg.norm(np.diff(local, axis=0), axis=-1).max(axis=1)
+        moves = pose_changes(part)
         out.append(
             SequencePart(
-                name,
-                a,
-                b,
-                foot_skating(part),
-                mean_jerk(part),
-                largest_pose_change(part),
-                a + int(steps.argmax()),
+                name, a, b, foot_skating(part), mean_jerk(part), float(moves.max()), a + int(moves.argmax())
             )
         )
     return out, motion
@@ -380,10 +381,7 @@ def turn_figures(ctx: SynthesisContext, out: Path, config: SynthesisConfig) -> l
     paths = out / "turn_paths.png"
     plot_turn_paths(real, synth, paths)
     frames = round(1200 * f.fps / 60.0)
-    steps = [
-        (round(k * f.fps / 60.0), f"speed={within_range(ctx, v):g}" + (f",{extra}" if extra else ""))
-        for k, v, extra in STEERING_SEQUENCE
-    ]
+    steps = _scheduled(ctx, STEERING_SEQUENCE)
     plan = [parse_control(f"{k}:{c}") for k, c in steps]
     start = _straight_start(ctx.styles, 1.0)
     syn = synthesize(ctx, [start], [plan], replace(config, frames=frames, default="hold"))

@@ -17,17 +17,20 @@ Omega, the GP decoder's pose mean of the new state, and Theta of it. Printed:
    GP decoder (the default) and its float32 copy, and the roofline's share;
 3. side by side in the same run: the network's own step (``DYN.step``: nn.GRU for Psi and Phi,
    Theta of all n control states at every step), which is what the controller computes;
-4. ``--compile``: the controller's step through ``torch.compile`` (inductor, C++ wrapper); needs a
+4. where the GP decoder's W has rank factors (GPDecoder.rank_factors: the pose features' columns
+   are linearly dependent), the torch step with them and with W itself, side by side;
+5. ``--compile``: the controller's step through ``torch.compile`` (inductor, C++ wrapper); needs a
    C++ compiler and ~15 s per batch size to compile;
-5. ``--sparse M ...``: a sparse (DTC) decoder of M inducing points picked from the training latents
+6. ``--sparse M ...``: a sparse (DTC) decoder of M inducing points picked from the training latents
    (farthest-point, in lengthscale units), with the fitted kernel: its pose error against the exact
    decoder and its step time;
-6. a profile of the operators, and one ``--long``-frame synthesis from every trial.
+7. a profile of the operators, and one ``--long``-frame synthesis from every trial.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import math
 import time
 from collections.abc import Callable
@@ -46,10 +49,12 @@ from motionmanifold.dynamics.latent import PoseDecoder, decoder_in
 from motionmanifold.dynamics.network import DYN
 from motionmanifold.dynamics.rollout import autoregress
 from motionmanifold.dynamics.run import load_trained
+from motionmanifold.dynamics.streaming import StreamingDYN
 from motionmanifold.manifold.decoder import GPDecoder
 from motionmanifold.manifold.gplvm import make_decoder
 
 DEVICE = torch.device("cpu")  # set by --device
+DECODER_MACS = "decoder mean (kernel, then k W or k L R)"
 
 
 def _sync() -> None:
@@ -87,11 +92,14 @@ def step_macs(model: DYN, decoder: PoseDecoder, d: int, D: int) -> dict[str, int
     c = model.cfg
     H, E, M, n, h2 = c.hidden, c.embed, c.mlp_hidden, c.n_control, c.hidden // 2
     N = int(decoder.Z.shape[0]) if isinstance(decoder, GPDecoder) else d
+    # a batch's pose mean runs through W's rank factors where it has them (GPDecoder.rank_factors)
+    factors = decoder.rank_factors() if isinstance(decoder, GPDecoder) else None
+    mean = N * D if factors is None else (N + D) * int(factors[0].shape[1])
     return {
         "Psi recurrence (n steps x 2 directions)": n * 2 * h2 * 3 * h2,
         "Phi (2 GRU layers)": 3 * H * (E + H) + 3 * H * (H + H),
         "Omega (attention + f_m)": 2 * n * H + 2 * H * M + M * d,
-        "decoder mean (kernel + k W)": N * d + N * D,
+        DECODER_MACS: N * d + mean,
         "Theta of the new state + Psi/Phi input projections": d * M + D * M + 2 * M * M + M * (E + 6 * h2),
     }
 
@@ -152,7 +160,7 @@ def main() -> None:
     for part, v in macs.items():
         print(f"  {part:<55} {v / 1e3:>8.1f} k")
     print(f"  {'total':<55} {total / 1e3:>8.1f} k")
-    dec_macs = macs["decoder mean (kernel + k W)"]
+    dec_macs = macs[DECODER_MACS]
 
     def roofline(b: int, precision: str) -> float:
         """Seconds per step at the measured matmul rates (the decoder in its precision)."""
@@ -206,6 +214,14 @@ def main() -> None:
                 f"{b / sec:>10.0f} {b / sec / 60:>8.1f} {roof * 1e3:>12.3f} {roof / sec:>6.0%}"
             )
         print(f"largest batch stepped at 60 Hz: {best} characters (of those tried)")
+        crowd = 1000 if 1000 in args.batches else max(args.batches)
+        floor = products_alone(Controller(model, decoder, histories(1), precision=precision).net, crowd)
+        total_floor = sum(sec for _, sec in floor)
+        print(
+            f"the step's matrix products alone for {crowd} characters, each timed at its shape: "
+            f"{total_floor * 1e3:.2f} ms (a 60 Hz frame has 16.67 ms): "
+            + ", ".join(f"{name} {sec * 1e3:.2f}" for name, sec in floor)
+        )
 
     print("\nside by side, decoder float64: the network's own step (DYN.step, autoregress) vs the controller")
     for b in sorted({1, max(args.batches) // 2 or 1}):
@@ -224,6 +240,10 @@ def main() -> None:
             f"({t_ref / t_c:.1f}x)"
         )
 
+    if isinstance(decoder, GPDecoder) and decoder.rank_factors() is not None:
+        # at the issue's crowd of 1,000 where it is among the batches
+        crowd = 1000 if 1000 in args.batches else max(args.batches)
+        rank_factors(ctx, model, decoder, histories, crowd, args.steps)
     if args.compile:
         compiled(model, decoder, histories, sorted({1, max(args.batches)}), args.steps)
     if args.sparse and isinstance(decoder, GPDecoder):
@@ -240,6 +260,104 @@ def main() -> None:
 
     if args.long:
         long_run(ctx, args.long)
+
+
+def rank_factors(
+    ctx: SynthesisContext,
+    model: DYN,
+    decoder: GPDecoder,
+    histories: Callable[[int], torch.Tensor],
+    batch: int,
+    steps: int,
+) -> None:
+    """The torch step with the pose mean through W's rank factors (the default) against W itself,
+    side by side, and the largest pose difference between the two on the training latents."""
+    plain = copy.deepcopy(decoder)
+    plain._factors, plain._factored, plain._W_full, plain._low = None, True, None, None  # W itself
+    factors = decoder.rank_factors()
+    assert factors is not None
+    r, fitted = int(factors[0].shape[1]), int(decoder.W.shape[1])
+    X = torch.as_tensor(np.asarray(ctx.latent.X), dtype=torch.float64, device=DEVICE)
+    with torch.no_grad():
+        diff = float((decoder.decode_mean(X) - plain.decode_mean(X)).abs().max())
+    print(
+        f"\nW's rank factors (rank {r} of {fitted} fitted columns; pose difference on the training "
+        f"latents at most {diff:.1e} standardized units), torch step, {batch} characters:"
+    )
+    hist = histories(batch)
+    k = max(20, steps // batch)
+    for precision in ("float64", "float32"):
+        a = Controller(model, decoder, hist, precision=precision, backend="torch")
+        b = Controller(model, plain, hist, precision=precision, backend="torch")
+        # alternated, best of five each: this VM's speed drifts by more than the difference
+        times = [(per_step(a.step, k), per_step(b.step, k)) for _ in range(5)]
+        with_f, without = min(t[0] for t in times), min(t[1] for t in times)
+        print(
+            f"  decoder {precision}: {with_f * 1e3:.3f} ms with the factors, {without * 1e3:.3f} ms with W "
+            f"({without / with_f:.2f}x; best of 5 alternated runs of {k} steps)"
+        )
+
+
+def products_alone(net: StreamingDYN, batch: int) -> list[tuple[str, float]]:
+    """Seconds of each matrix product of one torch step for ``batch`` characters, timed alone at
+    its shape on random inputs (in the decoder's dtype for the decoder's): what a step costs at
+    the least, whatever is done about its elementwise work."""
+    B, c, n, hh = batch, net.cfg, net.n, net.psi_width
+    f32 = torch.float32
+
+    def rand(*shape: int, dtype: torch.dtype = f32) -> torch.Tensor:
+        return torch.randn(*shape, dtype=dtype, device=DEVICE)
+
+    h, g = rand(2, B, hh), rand(2, B, 3 * hh)
+    parts: list[tuple[str, Callable[[], object], int]] = [
+        ("Psi, one time step (x n)", lambda: torch.baddbmm(g, h, net.w_hh), n)
+    ]
+    for layer, (w_ih, w_hh, b_ih, b_hh) in enumerate(net.phi):
+        a, hb, wi, wh = (
+            rand(B, w_ih.shape[1]),
+            rand(B, w_hh.shape[1]),
+            w_ih.T.contiguous(),
+            w_hh.T.contiguous(),
+        )
+        parts.append(
+            (f"Phi layer {layer}, input and hidden", lambda a=a, w=wi, b=b_ih: torch.addmm(b, a, w), 1)
+        )
+        parts.append(("", lambda a=hb, w=wh, b=b_hh: torch.addmm(b, a, w), 1))
+    q, hid = rand(B, c.hidden), rand(B, net.w_o2.shape[0])
+    parts += [
+        ("Omega", lambda: torch.addmm(torch.addmm(net.b_o1, q, net.w_oa), q, net.w_oq), 1),
+        ("", lambda: torch.addmm(net.b_o2, hid, net.w_o2), 1),
+    ]
+    dec = net.decoder
+    if isinstance(dec, GPDecoder):
+        points, weights, bias = dec.mean_terms()
+        dt = weights.dtype
+        aug, k = rand(B, points.shape[0], dtype=dt), rand(B, points.shape[1], dtype=dt)
+        parts.append(("decoder: log kernel", lambda: torch.mm(aug, points), 1))
+        factors = dec.rank_factors()
+        if factors is None:
+            parts.append(("decoder: k W", lambda: torch.addmm(bias, k, weights), 1))
+        else:
+            left, right = (t.to(dt) for t in factors)
+            kl = rand(B, left.shape[1], dtype=dt)
+            parts.append(("decoder: k L, then (k L) R", lambda: torch.mm(k, left), 1))
+            parts.append(("", lambda: torch.mm(kl, right), 1))
+    x, pose = rand(B, net.wx1.shape[0]), rand(B, net.wy1.shape[0])
+    hx, join = rand(B, net.wja.shape[0]), rand(B, net.wout.shape[0])
+    parts += [
+        ("Theta and the projections", lambda: torch.addmm(net.bx1, x, net.wx1), 1),
+        ("", lambda: torch.addmm(net.by1, pose, net.wy1), 1),
+        ("", lambda: torch.addmm(torch.addmm(net.bj, hx, net.wja), hx, net.wjb), 1),
+        ("", lambda: torch.addmm(net.bout, join, net.wout), 1),
+    ]
+    out: list[tuple[str, float]] = []
+    for name, fn, times in parts:
+        sec = min(per_step(fn, 20) for _ in range(3)) * times
+        if name or not out:
+            out.append((name, sec))
+        else:
+            out[-1] = (out[-1][0], out[-1][1] + sec)
+    return out
 
 
 def compiled(

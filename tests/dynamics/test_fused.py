@@ -32,13 +32,17 @@ def linear() -> LinearDecoder:
     )
 
 
-def gp(inducing: int = 0) -> PoseDecoder:
+def gp(inducing: int = 0, rank: int = 0) -> PoseDecoder:
     """A GP decoder on 80 points of a curve, short lengthscales (so that most kernel values of a
-    point are tiny: what the cutoff skips); sparse with ``inducing`` points."""
+    point are tiny: what the cutoff skips); sparse with ``inducing`` points; with poses of
+    ``rank`` (linearly dependent columns, as pose features are: the decoder then sums W's rank
+    factors, GPDecoder.rank_factors)."""
     g = torch.Generator().manual_seed(3)
     t = torch.linspace(0, 6, 80, dtype=torch.float64)
     X = torch.stack([torch.cos(t), torch.sin(t), 0.3 * t], dim=1)
     Y = np.asarray(torch.randn(80, D_POSE, generator=g, dtype=torch.float64))
+    if rank:
+        Y = Y[:, :rank] @ np.asarray(torch.randn(rank, D_POSE, generator=g, dtype=torch.float64))
     p = RBFParams(torch.tensor(0.0), torch.log(torch.tensor([0.2, 0.3, 0.25])), torch.tensor(-4.0))
     Z = X[:: 80 // inducing].clone() if inducing else None
     return make_decoder(X, Y, p, Z)
@@ -48,8 +52,11 @@ def float32_bound(exact: PoseDecoder, x: np.ndarray) -> np.ndarray:
     """First-order bound (B, D) on the pose error of a float32 copy of ``exact`` at x: each log
     kernel a(x) . z_i is a dot product of d + 2 float32 terms (relative error up to (d + 4) eps on
     the sum of their magnitudes S_i, and the exp passes it on: dk_i <= k_i (d + 4) eps S_i), each
-    weight is rounded (eps |W_i|), and the sum of the products adds eps |mean| per term."""
+    weight is rounded (eps |W_i|), and the sum of the products adds eps |mean| per term. Where
+    torch sums W's rank factors instead (GPDecoder.rank_factors), ``right`` passes the bound of
+    that sum on (|right|) and adds its own rounding and its product's (2 eps |sum| |right|)."""
     points, weights, _ = (t.numpy() for t in exact.mean_terms())  # type: ignore[attr-defined]
+    factors = exact.rank_factors()  # type: ignore[operator]
     ls = exact.params.lengthscales.numpy()  # type: ignore[attr-defined]
     a = x.astype(np.float64) / ls
     aug = np.c_[a, -0.5 * (a * a).sum(1), np.ones(len(a))]
@@ -57,7 +64,13 @@ def float32_bound(exact: PoseDecoder, x: np.ndarray) -> np.ndarray:
     S = np.abs(aug) @ np.abs(points)
     eps = float(np.finfo(np.float32).eps)
     d = x.shape[1]
-    return np.asarray(((k * S * (d + 4) + 2 * k) @ np.abs(weights)) * eps + 1e-7)
+    fused = ((k * S * (d + 4) + 2 * k) @ np.abs(weights)) * eps + 1e-7
+    if factors is None:
+        return np.asarray(fused)
+    cols = exact.columns.numpy()  # type: ignore[attr-defined]
+    left, right = np.abs(factors[0].numpy()), np.zeros((factors[1].shape[0], weights.shape[1]))
+    right[:, cols] = np.abs(factors[1].numpy())
+    return np.maximum(fused, ((k * S * (d + 4) + 4 * k) @ left @ right) * eps + 1e-7)
 
 
 def model(cfg: NetworkConfig) -> DYN:
@@ -86,6 +99,9 @@ DECODERS = {
     "gp": gp,
     "gp float32": lambda: decoder_in(gp(), "float32"),
     "gp sparse": lambda: gp(inducing=20),
+    "gp rank 3": lambda: gp(rank=3),
+    "gp rank 3 float32": lambda: decoder_in(gp(rank=3), "float32"),
+    "gp sparse rank 2": lambda: gp(inducing=20, rank=2),
 }
 
 
@@ -104,7 +120,7 @@ def test_one_fused_step_is_the_torch_step(cfg: NetworkConfig, decoder: str, batc
     e = net.embed(x, net.decode(x))[0]
     h = torch.randn(2, batch, cfg.hidden, generator=g)
     goal, gain = torch.randn(batch, D_LATENT, generator=g), torch.rand(batch, 1, generator=g)
-    exact = gp() if decoder == "gp float32" else None
+    exact = {"gp float32": gp, "gp rank 3 float32": lambda: gp(rank=3)}.get(decoder, lambda: None)()
     with torch.no_grad():
         for pull in (False, True):
             want_x, want_h = net.advance(x, e, h, net.keys(window))

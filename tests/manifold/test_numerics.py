@@ -186,6 +186,59 @@ def test_float32_copy_decodes_the_variance_in_float64(sparse: bool) -> None:
     assert x.grad is not None and bool(torch.isfinite(x.grad).all())
 
 
+def dependent_poses(n: int, rank: int = 3, D: int = 12, seed: int = 0, weak: float = 0.0) -> np.ndarray:
+    """Poses whose D columns span only ``rank`` directions, as pose features do (subject 07's 146
+    fitted columns have rank 120), and with ``weak`` one more direction of that size (a true
+    one, small: subject 07's smallest singular value of W is 2e-6 of its largest)."""
+    rng = np.random.default_rng(seed)
+    Y = toy(n, rank, seed) @ rng.normal(size=(rank, D))
+    return Y + weak * np.sin(np.linspace(0, 9, n))[:, None] * rng.normal(size=(1, D))
+
+
+@pytest.mark.parametrize("weak", [0.0, 1e-6])
+@pytest.mark.parametrize("sparse", [False, True])
+def test_rank_factors_decode_as_w_against_a_high_precision_reference(sparse: bool, weak: float) -> None:
+    Y = torch.as_tensor(dependent_poses(40, weak=weak))
+    rank = 3 if weak == 0.0 else 4  # a weak direction is W's too: it stays
+    X = torch.as_tensor(pca(Y.numpy(), 2)[0])
+    p = RBFParams(
+        torch.tensor(math.log(3.0), dtype=D64), torch.zeros(2, dtype=D64), torch.tensor(-6.0, dtype=D64)
+    )
+    Z = X[::4].clone() if sparse else None
+    dec = GPDecoder.from_training(X, Y, p, Z)
+    factors = dec.rank_factors()
+    assert factors is not None and factors[0].shape[1] == rank and factors[1].shape == (rank, 12)
+    W = dec.W
+    assert float((factors[0] @ factors[1] - W).abs().max()) < 1e-12 * float(W.abs().max())
+    xs = torch.cat([X[::8], torch.tensor([[0.1, 0.2], [3.0, -3.0]], dtype=D64)])
+    ref_mean, _ = reference(X, Y, Z, p, xs, dec.jitter)
+    with torch.no_grad():
+        mean = dec.decode_mean(xs)  # through the factors
+    assert np.abs(mean.numpy() - ref_mean).max() < 1e-8 * np.abs(ref_mean).max()
+    # the differentiable path (W itself) gives the same pose
+    x = xs.clone().requires_grad_(True)
+    torch.testing.assert_close(dec.decode_mean(x).detach(), mean, rtol=1e-10, atol=1e-12)
+    # a float32 copy keeps the factors (told from the float64 digits, then cast), also of a
+    # decoder that has not looked for them yet: within float32 rounding of the float64 pose
+    copy = GPDecoder.from_training(X, Y, p, Z).float()
+    low = copy.rank_factors()
+    assert low is not None and low[0].dtype == torch.float32 and low[0].shape[1] == rank
+    with torch.no_grad():
+        err = (copy.decode_mean(xs.float()).double() - mean).abs().max()
+    assert float(err) < 1e-4 * float(mean.abs().max())
+
+
+def test_poses_of_full_rank_are_not_factored() -> None:
+    Y = torch.as_tensor(toy(40, 5))
+    X = torch.as_tensor(pca(Y.numpy(), 2)[0])
+    p = RBFParams(torch.tensor(0.0, dtype=D64), torch.zeros(2, dtype=D64), torch.tensor(-4.0, dtype=D64))
+    dec = GPDecoder.from_training(X, Y, p)
+    assert dec.rank_factors() is None
+    with torch.no_grad():
+        mean = dec.decode_mean(X[:5])
+    torch.testing.assert_close(mean, rbf(X[:5], dec.Z, p) @ dec.W, rtol=1e-12, atol=1e-12)
+
+
 def test_rbf_gives_the_same_bits_with_and_without_autograd() -> None:
     # the bound (autograd) and the decoder (none) must see the same K_mm, or their jitters differ
     torch.manual_seed(1)

@@ -31,7 +31,14 @@ from torch import nn
 
 from .kernels import RBFParams, augmented_points, rbf, rbf_fused
 from .linalg import condition_number, robust_cholesky, sparse_factors
-from .settings import CONDITION_WARNING, DEFAULT_JITTER, DTYPE, NEGATIVE_VARIANCE_TOLERANCE, JitterSettings
+from .settings import (
+    CONDITION_WARNING,
+    DEFAULT_JITTER,
+    DTYPE,
+    NEGATIVE_VARIANCE_TOLERANCE,
+    RANK_TOLERANCE,
+    JitterSettings,
+)
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +93,9 @@ class GPDecoder(nn.Module):
         self._W_full: torch.Tensor | None = None
         self._bias: torch.Tensor | None = None
         self._Z_aug: torch.Tensor | None = None
+        self._factors: tuple[torch.Tensor, torch.Tensor] | None = None  # see rank_factors
+        self._factored = False  # whether _factors was looked for (it may be None: no saving)
+        self._low: tuple[torch.Tensor, torch.Tensor] | None = None  # _factors over all D columns
 
     @classmethod
     def from_training(
@@ -129,10 +139,13 @@ class GPDecoder(nn.Module):
         return cls(Zt, W, L1, L2, p, cols, mean.to(X.device), used)
 
     def _apply(self, fn: Callable[..., torch.Tensor], recurse: bool = True) -> GPDecoder:
-        # device or dtype changes: rebuild the cached matrices
-        self._W_full = self._bias = self._Z_aug = None
+        # device or dtype changes: rebuild the cached matrices, but factor W first: its rank is
+        # told by the float64 digits that a cast to float32 loses (rank_factors)
+        factors = self.rank_factors()
+        self._W_full = self._bias = self._Z_aug = self._low = None
         before = {name: self._buffers[name] for name in _FLOAT64_BUFFERS}
         out: GPDecoder = super()._apply(fn, recurse)  # type: ignore[no-untyped-call]
+        self._factors = None if factors is None else (fn(factors[0]), fn(factors[1]))
         for name, old in before.items():
             new = self._buffers[name]
             if old is not None and new is not None and new.dtype != old.dtype:
@@ -156,13 +169,40 @@ class GPDecoder(nn.Module):
         """What :meth:`decode_mean` computes with, for a step that computes it elsewhere
         (dynamics/fused.py): ``(points, weights, bias)``, the pose mean of x being
         ``bias + exp(max(a(x) @ points, log tiny)) @ weights`` (underflow to 0), where a(x) is
-        [x / l, -|x / l|^2 / 2, 1] (kernels.rbf_fused); in the decoder's dtype."""
+        [x / l, -|x / l|^2 / 2, 1] (kernels.rbf_fused); in the decoder's dtype. The weights are
+        W itself, not its rank factors: a step for few characters sums only the training points
+        near x, which the factors would not make cheaper (0.168 against 0.174 ms a step for one
+        character of subject 07, benchmarks/bench_controller.py), and W keeps its numbers."""
         self._mean_caches()
         if self._Z_aug is None:
             with torch.no_grad():
                 self._Z_aug = augmented_points(self.Z, self.params).contiguous()
         assert self._W_full is not None and self._bias is not None
         return self._Z_aug, self._W_full, self._bias
+
+    def rank_factors(self) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """W (N, D) as left (N, r) @ right (r, D), r its numerical rank, where that saves a
+        fifth or more of the mean's multiply-adds (r (N + D') against N D', D' = out_dim, which
+        counts the constant columns); else None. The columns of Y, and so of W = K^-1 Y, are
+        linearly dependent where pose features are (subject 07: 146 fitted columns of rank 120,
+        the 26 smallest singular values 1e-15 of the largest, the next 2e-6): the factors are
+        then W to float64 rounding, and the pose mean of a batch without autograd, k W, takes 27%
+        fewer multiply-adds as (k left) right (benchmarks/bench_controller.py). Computed once,
+        in float64 from W's float64 digits (a float32 copy casts the factors). The
+        differentiable path (training's loss) keeps W: its numbers, and so trainings, stay."""
+        if not self._factored:
+            self._factored = True
+            W = self.W.detach()
+            N, D = W.shape
+            # (not on "meta", which has no values; _apply factors W before a move there)
+            if W.dtype == torch.float64 and W.device.type != "meta" and N > 0 and D > 0:
+                with torch.no_grad():
+                    U, S, Vh = torch.linalg.svd(W, full_matrices=False)
+                    r = int((S > S[0] * RANK_TOLERANCE).sum())
+                    # against the product decode_mean computes, over all out_dim columns
+                    if r * (N + self.out_dim) <= 0.8 * N * self.out_dim:
+                        self._factors = ((U[:, :r] * S[:r]).contiguous(), Vh[:r].contiguous())
+        return self._factors
 
     def _mean_caches(self) -> None:
         if self._W_full is None:
@@ -173,6 +213,14 @@ class GPDecoder(nn.Module):
             bias = self.out_mean.clone()
             bias[self.columns] = 0.0
             self._W_full, self._bias = W_full, bias
+            factors = self.rank_factors()
+            self._low = None
+            if factors is not None:
+                right = torch.zeros(
+                    factors[1].shape[0], self.out_dim, dtype=W_full.dtype, device=W_full.device
+                )
+                right[:, self.columns] = factors[1]
+                self._low = (factors[0], right)
 
     def decode_mean(self, x: torch.Tensor) -> torch.Tensor:
         """Pose mean K_x K^-1 Y (eq. 3), standardized, all D columns (constant ones at their value)."""
@@ -195,6 +243,10 @@ class GPDecoder(nn.Module):
             if self._Z_aug is None:
                 self._Z_aug = augmented_points(self.Z, p).contiguous()  # once, not at every call
             k = rbf_fused(x.reshape(-1, x.shape[-1]), self._Z_aug, p).reshape(*x.shape[:-1], -1)
+            if self._low is not None:  # the same product through W's rank factors (rank_factors)
+                flat = k.reshape(-1, k.shape[-1])
+                out = torch.addmm(self._bias, flat @ self._low[0], self._low[1])
+                return out.reshape(*k.shape[:-1], -1)
         return torch.addmm(self._bias, k.reshape(-1, k.shape[-1]), self._W_full).reshape(*k.shape[:-1], -1)
 
     @property

@@ -42,6 +42,11 @@ AUTO_INDUCING = 512
 # subject 16's sparse fit 0.21; subject 16's exact fit, the collapse, 0.011 (lengthscale 0.0145).
 COLLAPSE_RATIO = 0.05
 
+# singular values of the decoder's W = K^-1 Y below this fraction of its largest are taken for
+# rounding (the solves leave a zero direction at 1e-16-1e-14 of the largest; subject 07's
+# smallest true one is 2e-6 of it, subject 16's 4e-9): GPDecoder.rank_factors drops them
+RANK_TOLERANCE = 1e-12
+
 
 @dataclass(frozen=True)
 class JitterSettings:

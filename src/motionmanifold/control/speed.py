@@ -106,8 +106,13 @@ class SpeedConfig:
     # recipe (the paper's follows tracks as the paper does): the rate is the trial's speed over the
     # speed walked in the network's own time, within 1 +- track_warp, so that "walk like 07_12"
     # keeps 07_12's speed; 0 is off (beyond the paper; bench_steering.py --track-warp,
-    # bench_turning.py --track-warp)
-    track_warp: float = 0.15
+    # bench_turning.py --track-warp). 0.25 rather than the speed warp's 0.15: DYN walks some
+    # trials' tracks faster than the trials (subject 16's jogging turns by up to 20%), and held
+    # there subject 16's styles keep their speed for 41 / 41 of 44 (two models) against 40 / 39,
+    # the rest of bench_turning unchanged; on subject 07 the held targets' stride and cadence
+    # within 15% 87.9% of pairs against 84.8%, the paper's transition 179 kept against 175, its
+    # max r_q within 60 frames 0.402 against 0.411 (README, "The track warp")
+    track_warp: float = 0.25
     # a stalled gait restarted: a speed-commanded character whose latent path stands still (the
     # warp's frozen test, LatentSpan) moves this fraction of the way to the next row of the lead
     # one of the two trials it blends (their blend can be a fixed point) until it walks again; 0

@@ -279,7 +279,7 @@ def rank_factors(
     r, fitted = int(factors[0].shape[1]), int(decoder.W.shape[1])
     X = torch.as_tensor(np.asarray(ctx.latent.X), dtype=torch.float64, device=DEVICE)
     with torch.no_grad():
-        diff = float((decoder.decode_mean(X) - plain.decode_mean(X)).abs().max())
+        diff = float((decoder.decode_mean_factored(X) - plain.decode_mean_factored(X)).abs().max())
     print(
         f"\nW's rank factors (rank {r} of {fitted} fitted columns; pose difference on the training "
         f"latents at most {diff:.1e} standardized units), torch step, {batch} characters:"

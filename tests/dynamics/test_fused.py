@@ -140,18 +140,21 @@ def test_one_fused_step_is_the_torch_step(cfg: NetworkConfig, decoder: str, batc
             np.testing.assert_allclose(got_h, want_h.numpy(), atol=1e-5, rtol=1e-5)
             # each piece from the step's own input: the pose of its state, Theta of that pose
             xt = torch.from_numpy(got_x)
-            want_pose = net.decode(xt).numpy()
-            if exact is None:
-                np.testing.assert_allclose(got_pose, want_pose, atol=1e-5, rtol=1e-5)
-            else:
-                # a float32 GP copy: torch and the fused step compute its kernel in float32 in
-                # another order, so they differ by the copy's own error. Both must be within the
-                # first-order bound of that error against the float64 decoder (which does not hang
-                # on either's rounding: under MKL_CBWR=AVX2 torch's error here is half of this one's)
-                ref = exact.decode_mean(xt).numpy()
-                bound = float32_bound(exact, got_x)
-                assert (np.abs(got_pose - ref) <= bound).all()
-                assert (np.abs(want_pose - ref) <= bound).all()  # the bound is not too tight
+            # torch's pose of one state (W) and of the batched step (W's rank factors, where the
+            # decoder has them): the fused step (W) agrees with both
+            for want_pose in (net.decode(xt).numpy(), net.decode_batch(xt).numpy()):
+                if exact is None:
+                    np.testing.assert_allclose(got_pose, want_pose, atol=1e-5, rtol=1e-5)
+                else:
+                    # a float32 GP copy: torch and the fused step compute its kernel in float32 in
+                    # another order, so they differ by the copy's own error. Both must be within the
+                    # first-order bound of that error against the float64 decoder (which does not
+                    # hang on either's rounding: under MKL_CBWR=AVX2 torch's error here is half of
+                    # this one's)
+                    ref = exact.decode_mean(xt).numpy()
+                    bound = float32_bound(exact, got_x)
+                    assert (np.abs(got_pose - ref) <= bound).all()
+                    assert (np.abs(want_pose - ref) <= bound).all()  # the bound is not too tight
             want_e, want_gi = net.embed(xt, torch.from_numpy(got_pose))
             np.testing.assert_allclose(got_e, want_e.numpy(), atol=1e-5, rtol=1e-5)
             np.testing.assert_allclose(got_gi, want_gi.numpy(), atol=1e-5, rtol=1e-5)

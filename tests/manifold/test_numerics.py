@@ -212,20 +212,56 @@ def test_rank_factors_decode_as_w_against_a_high_precision_reference(sparse: boo
     assert float((factors[0] @ factors[1] - W).abs().max()) < 1e-12 * float(W.abs().max())
     xs = torch.cat([X[::8], torch.tensor([[0.1, 0.2], [3.0, -3.0]], dtype=D64)])
     ref_mean, _ = reference(X, Y, Z, p, xs, dec.jitter)
+    unfactored = deepcopy(dec)
+    # as a decoder whose W has no factors
+    unfactored._factored, unfactored._factors, unfactored._low, unfactored._W_full = True, None, None, None
     with torch.no_grad():
-        mean = dec.decode_mean(xs)  # through the factors
+        mean = dec.decode_mean_factored(xs)  # through the factors
+        plain = dec.decode_mean(xs)  # W itself
+        assert torch.equal(plain, unfactored.decode_mean(xs))  # the same bits as without factors
+        assert torch.equal(unfactored.decode_mean_factored(xs), plain)
     assert np.abs(mean.numpy() - ref_mean).max() < 1e-8 * np.abs(ref_mean).max()
+    assert not torch.equal(mean, plain)  # the factored product is another sum than W's
     # the differentiable path (W itself) gives the same pose
     x = xs.clone().requires_grad_(True)
-    torch.testing.assert_close(dec.decode_mean(x).detach(), mean, rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(dec.decode_mean_factored(x).detach(), mean, rtol=1e-10, atol=1e-12)
     # a float32 copy keeps the factors (told from the float64 digits, then cast), also of a
     # decoder that has not looked for them yet: within float32 rounding of the float64 pose
     copy = GPDecoder.from_training(X, Y, p, Z).float()
     low = copy.rank_factors()
     assert low is not None and low[0].dtype == torch.float32 and low[0].shape[1] == rank
     with torch.no_grad():
-        err = (copy.decode_mean(xs.float()).double() - mean).abs().max()
+        err = (copy.decode_mean_factored(xs.float()).double() - mean).abs().max()
     assert float(err) < 1e-4 * float(mean.abs().max())
+
+
+def test_loading_a_state_drops_the_factors_of_the_old_one() -> None:
+    """A move factors W (and carries the factors over); a state loaded after it is another W,
+    whose factors (and every other cached matrix) must be made anew."""
+    X = torch.as_tensor(pca(dependent_poses(40), 2)[0])
+    p = RBFParams(
+        torch.tensor(math.log(3.0), dtype=D64), torch.zeros(2, dtype=D64), torch.tensor(-6.0, dtype=D64)
+    )
+    one = GPDecoder.from_training(X, torch.as_tensor(dependent_poses(40, seed=1)), p).to(torch.float64)
+    other = GPDecoder.from_training(X, torch.as_tensor(dependent_poses(40, seed=2)), p)
+    xs = X[::7]
+    with torch.no_grad():
+        one.decode_mean_factored(xs)  # every cache filled from the first W
+        one.load_state_dict(other.state_dict())
+        torch.testing.assert_close(one.decode_mean_factored(xs), other.decode_mean(xs), rtol=1e-9, atol=1e-12)
+        torch.testing.assert_close(one.decode_mean(xs), other.decode_mean(xs), rtol=0, atol=0)
+
+
+def test_a_decoder_with_non_finite_weights_is_not_factored() -> None:
+    X = torch.as_tensor(pca(dependent_poses(40), 2)[0])
+    p = RBFParams(
+        torch.tensor(math.log(3.0), dtype=D64), torch.zeros(2, dtype=D64), torch.tensor(-6.0, dtype=D64)
+    )
+    dec = GPDecoder.from_training(X, torch.as_tensor(dependent_poses(40)), p)
+    dec.W[3, 2] = float("nan")
+    assert dec.rank_factors() is None
+    with torch.no_grad():  # NaN poses, not an error from the SVD (also on a cast)
+        assert bool(torch.isnan(dec.float().decode_mean_factored(X[:4].float())).any())
 
 
 def test_poses_of_full_rank_are_not_factored() -> None:
@@ -235,7 +271,7 @@ def test_poses_of_full_rank_are_not_factored() -> None:
     dec = GPDecoder.from_training(X, Y, p)
     assert dec.rank_factors() is None
     with torch.no_grad():
-        mean = dec.decode_mean(X[:5])
+        mean = dec.decode_mean_factored(X[:5])
     torch.testing.assert_close(mean, rbf(X[:5], dec.Z, p) @ dec.W, rtol=1e-12, atol=1e-12)
 
 

@@ -263,7 +263,7 @@ class Controller:
         x, h = net.advance(x, e, h, net.keys(window))
         if goal is not None and gain is not None:
             x = torch.lerp(x, goal, gain)
-        pose = net.decode(x)
+        pose = net.decode_batch(x)
         e, gi = net.embed(x, pose)
         return x, h, pose, e, gi
 

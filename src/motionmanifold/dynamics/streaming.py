@@ -26,6 +26,7 @@ import math
 
 import torch
 
+from ..manifold.decoder import GPDecoder
 from .latent import PoseDecoder
 from .network import DYN
 
@@ -117,6 +118,15 @@ class StreamingDYN:
     def decode(self, x: torch.Tensor) -> torch.Tensor:
         """F(x) (..., d) -> float32 standardized poses (..., D), in the decoder's precision."""
         return self.decoder.decode_mean(x).to(torch.float32)
+
+    def decode_batch(self, x: torch.Tensor) -> torch.Tensor:
+        """:meth:`decode` for the batched step, through W's rank factors where the decoder has
+        them (GPDecoder.decode_mean_factored: the same pose to float64 rounding, 27% fewer
+        multiply-adds for subject 07). Only there: a history or a relocated state is decoded by
+        :meth:`decode`, as is every decode outside this step."""
+        if isinstance(self.decoder, GPDecoder):
+            return self.decoder.decode_mean_factored(x).to(torch.float32)
+        return self.decode(x)
 
     def embed(self, x: torch.Tensor, pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Theta of states x (M, d) with poses (M, D) -> (embedding (M, E), Psi input projections

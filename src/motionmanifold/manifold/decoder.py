@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -153,6 +154,13 @@ class GPDecoder(nn.Module):
                 self._buffers[name] = old.to(device=new.device)
         return out
 
+    def _load_from_state_dict(self, *args: Any, **kwargs: Any) -> None:
+        # the buffers are overwritten in place: every matrix cached from them (and W's rank
+        # factors, which a move carried over) belongs to the old values
+        super()._load_from_state_dict(*args, **kwargs)
+        self._W_full = self._bias = self._Z_aug = self._low = self._factors = None
+        self._factored = False
+
     @property
     def params(self) -> RBFParams:
         return RBFParams(self.log_variance, self.log_lengthscales, self.log_noise)
@@ -186,16 +194,19 @@ class GPDecoder(nn.Module):
         counts the constant columns); else None. The columns of Y, and so of W = K^-1 Y, are
         linearly dependent where pose features are (subject 07: 146 fitted columns of rank 120,
         the 26 smallest singular values 1e-15 of the largest, the next 2e-6): the factors are
-        then W to float64 rounding, and the pose mean of a batch without autograd, k W, takes 27%
-        fewer multiply-adds as (k left) right (benchmarks/bench_controller.py). Computed once,
-        in float64 from W's float64 digits (a float32 copy casts the factors). The
-        differentiable path (training's loss) keeps W: its numbers, and so trainings, stay."""
+        then W to float64 rounding, and the pose mean of a batch, k W, takes 27% fewer
+        multiply-adds as (k left) right (decode_mean_factored, benchmarks/bench_controller.py).
+        Computed once, in float64 from W's float64 digits (a float32 copy casts the factors).
+        decode_mean keeps W (training, the one-character step): its numbers, and so trainings,
+        stay."""
         if not self._factored:
             self._factored = True
             W = self.W.detach()
             N, D = W.shape
             # (not on "meta", which has no values; _apply factors W before a move there)
-            if W.dtype == torch.float64 and W.device.type != "meta" and N > 0 and D > 0:
+            # (not of a W with NaN or inf, which has no rank and whose poses stay NaN)
+            finite = W.device.type != "meta" and bool(torch.isfinite(W).all())
+            if W.dtype == torch.float64 and finite and N > 0 and D > 0:
                 with torch.no_grad():
                     U, S, Vh = torch.linalg.svd(W, full_matrices=False)
                     r = int((S > S[0] * RANK_TOLERANCE).sum())
@@ -243,11 +254,26 @@ class GPDecoder(nn.Module):
             if self._Z_aug is None:
                 self._Z_aug = augmented_points(self.Z, p).contiguous()  # once, not at every call
             k = rbf_fused(x.reshape(-1, x.shape[-1]), self._Z_aug, p).reshape(*x.shape[:-1], -1)
-            if self._low is not None:  # the same product through W's rank factors (rank_factors)
-                flat = k.reshape(-1, k.shape[-1])
-                out = torch.addmm(self._bias, flat @ self._low[0], self._low[1])
-                return out.reshape(*k.shape[:-1], -1)
         return torch.addmm(self._bias, k.reshape(-1, k.shape[-1]), self._W_full).reshape(*k.shape[:-1], -1)
+
+    def decode_mean_factored(self, x: torch.Tensor) -> torch.Tensor:
+        """:meth:`decode_mean` of a batch without autograd, through W's rank factors where they
+        exist (rank_factors): the same pose to float64 rounding of W (subject 07: 7e-13
+        standardized units) for 27% fewer multiply-adds, but not the same bits, so only the
+        batched controller step asks for it (dynamics/streaming.py); training, the one-character
+        step and every other decode keep W and their numbers. With autograd: decode_mean."""
+        self._mean_caches()
+        p = self.params
+        grad = torch.is_grad_enabled() and any(t.requires_grad for t in (x, self.Z, p.log_lengthscales))
+        if self._low is None or grad:
+            return self.decode_mean(x)
+        assert self._bias is not None
+        x = x.to(self.Z.dtype)
+        if self._Z_aug is None:
+            self._Z_aug = augmented_points(self.Z, p).contiguous()
+        k = rbf_fused(x.reshape(-1, x.shape[-1]), self._Z_aug, p)
+        out = torch.addmm(self._bias, k @ self._low[0], self._low[1])
+        return out.reshape(*x.shape[:-1], -1)
 
     @property
     def is_sparse(self) -> bool:

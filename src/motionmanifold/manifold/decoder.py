@@ -248,13 +248,23 @@ class GPDecoder(nn.Module):
             flat = x.reshape(-1, x.shape[-1])
             out = _KernelMean.apply(flat, self.Z, p.lengthscales, p.variance, self._W_full, self._bias)  # type: ignore[no-untyped-call]
             return out.reshape(*x.shape[:-1], -1)  # type: ignore[no-any-return]
-        if torch.is_grad_enabled() and any(t.requires_grad for t in (x, self.Z, p.log_lengthscales)):
+        if self._differentiable(x):
             k = rbf(x, self.Z, p)
         else:
-            if self._Z_aug is None:
-                self._Z_aug = augmented_points(self.Z, p).contiguous()  # once, not at every call
-            k = rbf_fused(x.reshape(-1, x.shape[-1]), self._Z_aug, p).reshape(*x.shape[:-1], -1)
+            k = self._kernel_rows(x.reshape(-1, x.shape[-1])).reshape(*x.shape[:-1], -1)
         return torch.addmm(self._bias, k.reshape(-1, k.shape[-1]), self._W_full).reshape(*k.shape[:-1], -1)
+
+    def _differentiable(self, x: torch.Tensor) -> bool:
+        """Whether a decode of x must keep autograd's graph (wrt x or the kernel's parameters)."""
+        p = self.params
+        return torch.is_grad_enabled() and any(t.requires_grad for t in (x, self.Z, p.log_lengthscales))
+
+    def _kernel_rows(self, flat: torch.Tensor) -> torch.Tensor:
+        """k(x, Z) (M, N) of points (M, d) in Z's dtype, without autograd: through the augmented
+        points (kernels.rbf_fused), made once, not at every call."""
+        if self._Z_aug is None:
+            self._Z_aug = augmented_points(self.Z, self.params).contiguous()
+        return rbf_fused(flat, self._Z_aug, self.params)
 
     def decode_mean_factored(self, x: torch.Tensor) -> torch.Tensor:
         """:meth:`decode_mean` of a batch without autograd, through W's rank factors where they
@@ -263,15 +273,11 @@ class GPDecoder(nn.Module):
         batched controller step asks for it (dynamics/streaming.py); training, the one-character
         step and every other decode keep W and their numbers. With autograd: decode_mean."""
         self._mean_caches()
-        p = self.params
-        grad = torch.is_grad_enabled() and any(t.requires_grad for t in (x, self.Z, p.log_lengthscales))
-        if self._low is None or grad:
+        x = x.to(self.Z.dtype)
+        if self._low is None or self._differentiable(x):
             return self.decode_mean(x)
         assert self._bias is not None
-        x = x.to(self.Z.dtype)
-        if self._Z_aug is None:
-            self._Z_aug = augmented_points(self.Z, p).contiguous()
-        k = rbf_fused(x.reshape(-1, x.shape[-1]), self._Z_aug, p)
+        k = self._kernel_rows(x.reshape(-1, x.shape[-1]))
         out = torch.addmm(self._bias, k @ self._low[0], self._low[1])
         return out.reshape(*x.shape[:-1], -1)
 

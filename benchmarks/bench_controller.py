@@ -180,6 +180,7 @@ def main() -> None:
             f"read rate measured for an array that size, {rate:.0f} GB/s, that is "
             f"{nbytes / (rate * 1e9) * 1e3:.3f} ms, the floor of a step for one character"
         )
+    crowd = 1000 if 1000 in args.batches else max(args.batches)  # the crowd where tried
     for precision in ("float64", "float32"):
         print(
             f"\ncontroller, decoder {precision} (the controller takes the faster: fused up to {FUSED_BATCH}):"
@@ -214,7 +215,6 @@ def main() -> None:
                 f"{b / sec:>10.0f} {b / sec / 60:>8.1f} {roof * 1e3:>12.3f} {roof / sec:>6.0%}"
             )
         print(f"largest batch stepped at 60 Hz: {best} characters (of those tried)")
-        crowd = 1000 if 1000 in args.batches else max(args.batches)
         floor = products_alone(Controller(model, decoder, histories(1), precision=precision).net, crowd)
         total_floor = sum(sec for _, sec in floor)
         print(
@@ -241,8 +241,6 @@ def main() -> None:
         )
 
     if isinstance(decoder, GPDecoder) and decoder.rank_factors() is not None:
-        # at the crowd of 1,000 where it is among the batches
-        crowd = 1000 if 1000 in args.batches else max(args.batches)
         rank_factors(ctx, model, decoder, histories, crowd, args.steps)
     if args.compile:
         compiled(model, decoder, histories, sorted({1, max(args.batches)}), args.steps)

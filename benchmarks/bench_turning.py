@@ -7,7 +7,7 @@ hold, and do walk <-> run speed changes work?
         [--figures DIR]
         [--skip-held] [--decoded-yaw] [--gp-pose] [--pose-fade S] [--inertia S] [--no-gap]
         [--top-pull P] [--cadence G]
-        [--blend states|nearest] [--confine F]
+        [--blend states|nearest] [--confine F] [--pose-gate F]
 
 RUN holds a fitted manifold of subject 16 (or any data with turning trials) and a trained DYN.
 Printed (aims of the issue "Beyond straight walking" in brackets):
@@ -39,6 +39,7 @@ import torch
 
 from motionmanifold.control.confidence import confine_for
 from motionmanifold.control.context import SynthesisContext
+from motionmanifold.control.gate import gate_for
 from motionmanifold.control.heading import HeadingConfig
 from motionmanifold.control.speed import BLENDS, SpeedConfig
 from motionmanifold.control.styles import STRAIGHT, of_kind
@@ -112,6 +113,12 @@ def main() -> None:
         default=SynthesisConfig.confine,
         help="SynthesisConfig.confine (0: off; default: the recipe's, 0.45 under the tracking recipe)",
     )
+    ap.add_argument(
+        "--pose-gate",
+        type=float,
+        default=SynthesisConfig.pose_gate,
+        help="SynthesisConfig.pose_gate (0: off; default: the recipe's, 1 under the tracking recipe)",
+    )
     args = ap.parse_args()
     torch.set_num_threads(1)
     ctx = SynthesisContext.for_trained(load_trained(args.run, args.variant, recipe=args.recipe))
@@ -141,10 +148,12 @@ def main() -> None:
             gap=not args.no_gap,
         ),
         confine=args.confine,
+        pose_gate=args.pose_gate,
     )
     print(
         f"run {args.run} ({args.variant}, {args.recipe}); {heading}; {config.speed}; "
-        f"confine {confine_for(config.confine, args.recipe):g}"
+        f"confine {confine_for(config.confine, args.recipe):g}; "
+        f"pose gate {gate_for(config.pose_gate, args.recipe):g}"
     )
 
     real = real_turns(ctx)
@@ -232,13 +241,14 @@ def main() -> None:
     parts, _ = sequence_parts(ctx, config)
     real_moves = real_pose_changes(ctx)
     print(
-        "\nthe README's sequence: part (frames), skating, jerk m/s^3, largest joint move m (frame) "
+        "\nthe README's sequence: part (frames), skating, jerk m/s^3, largest joint move m (frame), "
+        "frames the pose gate held back "
         f"[the real trials' most {real_moves.max():.3f}, median {np.median(real_moves):.3f}]"
     )
     for p in parts:
         print(
             f"  {p.name:5s} ({p.first}-{p.last})  {p.skating:.2f}  {p.jerk:7.0f}  "
-            f"{p.pose_change:.3f} ({p.at})"
+            f"{p.pose_change:.3f} ({p.at})  {p.gated:.0%}"
         )
 
     if args.figures is not None:

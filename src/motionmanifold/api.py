@@ -36,6 +36,7 @@ from .control.driver import (
     StopCommand,
     TrackCommand,
 )
+from .control.gate import gate_for
 from .control.heading import HeadingTarget, wrapped_degrees
 from .control.schedule import Start, parse_start
 from .control.speed import SpeedConfig, SpeedTarget
@@ -199,6 +200,7 @@ class Run:
         positions: Sequence[Sequence[float]] | None = None,
         headings: Sequence[float] | None = None,
         confine: float | None = None,
+        pose_gate: float | None = None,
     ) -> Crowd:
         """B characters, one per start (``TRIAL@PHASE``, ``TRIAL`` or a latent point ``x1,x2,...``),
         all under default control until commanded. ``default``: "own" (the paper's: a character's
@@ -208,7 +210,10 @@ class Run:
         ``precision`` "float32" decodes faster, ``compile`` runs the step through torch.compile
         (see control.controller.Controller); ``confine`` > 0 keeps every new latent state's GP
         variance within that fraction of the prior variance (``synthesize --confine``; 0: off,
-        None: 0.45 under the tracking recipe, off under the paper's)."""
+        None: 0.45 under the tracking recipe, off under the paper's); ``pose_gate`` > 0 lets each
+        part of the shown body move at most that multiple of the training frames' change from one
+        frame to the next (``synthesize --pose-gate``; 0: off, None: 1 under the tracking recipe,
+        off under the paper's)."""
         if isinstance(starts, str):
             starts = [starts]
         if not all(isinstance(s, str) for s in starts):
@@ -217,13 +222,16 @@ class Run:
             raise MotionManifoldError(f"controller: speed must be a SpeedConfig, got {speed!r}")
         if confine is not None and not _is_real(confine):
             raise MotionManifoldError(f"controller: confine must be a number in [0, 1], got {confine!r}")
+        if pose_gate is not None and not _is_real(pose_gate):
+            raise MotionManifoldError(f"controller: pose_gate must be a number >= 0, got {pose_gate!r}")
         if not starts:
             raise MotionManifoldError(
                 "controller: starts is empty; give at least one start, e.g. ['07_04@0.3']"
             )
         parsed = [parse_start(s) for s in starts]
         bound = None if confine is None else float(confine)
-        return Crowd(self, parsed, default, speed, precision, compile, positions, headings, bound)
+        gate = None if pose_gate is None else float(pose_gate)
+        return Crowd(self, parsed, default, speed, precision, compile, positions, headings, bound, gate)
 
     def to_motion(
         self, frames: Sequence[Frame], character: int = 0, name: str = "synthesis", foot_lock: bool = False
@@ -267,6 +275,7 @@ class Crowd:
         positions: Sequence[Sequence[float]] | None = None,
         headings: Sequence[float] | None = None,
         confine: float | None = None,
+        pose_gate: float | None = None,
     ) -> None:
         ctx = run.ctx
         for s in starts:
@@ -279,8 +288,15 @@ class Crowd:
                     f"controller: a latent start needs {ctx.latent.dim} values, got {len(s.point)}"
                 )
         self._run = run
-        # what add() starts characters with (the bound resolved: a crowd joins its like)
-        self._options = (default, speed, precision, compile, confine_for(confine, ctx.recipe))
+        # what add() starts characters with (the bound and the gate resolved: a crowd joins its like)
+        self._options = (
+            default,
+            speed,
+            precision,
+            compile,
+            confine_for(confine, ctx.recipe),
+            gate_for(pose_gate, ctx.recipe),
+        )
         history = torch.stack([ctx.history(s) for s in starts])
         B = len(starts)
         self._heading = np.zeros(B) if headings is None else _placement(headings, B, 1, "headings")[:, 0]
@@ -294,6 +310,7 @@ class Crowd:
             start_tracks=[None if s.trial is None else ctx.track_index(s.trial) for s in starts],
             headings=self._heading.tolist(),
             confine=confine,
+            pose_gate=pose_gate,
         )
         self._fps = run.fps
         self._xz = np.zeros((B, 2)) if positions is None else _placement(positions, B, 2, "positions")
@@ -450,8 +467,10 @@ class Crowd:
     ) -> list[int]:
         """More characters, started as :meth:`Run.controller` starts them and with this crowd's
         settings, stepped with the others from the next step on; their indices."""
-        default, speed, precision, compile, confine = self._options
-        new = self._run.controller(starts, default, speed, precision, compile, positions, headings, confine)
+        default, speed, precision, compile, confine, gate = self._options
+        new = self._run.controller(
+            starts, default, speed, precision, compile, positions, headings, confine, gate
+        )
         first = self.batch
         self.join(new)
         return list(range(first, self.batch))
@@ -475,9 +494,9 @@ class Crowd:
             raise MotionManifoldError(f"join: {other!r} is not a Crowd")
         if other._run is not self._run:
             raise MotionManifoldError("join: the crowds drive different runs")
-        if (other._options[:3], other._options[4]) != (self._options[:3], self._options[4]):
+        if (other._options[:3], other._options[4:]) != (self._options[:3], self._options[4:]):
             raise MotionManifoldError(
-                "join: the crowds have different default, speed, precision or confine settings"
+                "join: the crowds have different default, speed, precision, confine or gate settings"
             )
         frame = self.frame
         self.driver.extend(other.driver)

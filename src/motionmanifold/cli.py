@@ -482,6 +482,15 @@ def synthesize(
             "default 0.45 under the tracking recipe, off under the paper's).",
         ),
     ] = None,
+    pose_gate: Annotated[
+        float | None,
+        typer.Option(
+            help="Beyond the paper: let each part of the shown body (a joint's rotation, the root's "
+            "tilt and height) move at most POSE_GATE times the training frames' 99.9th-percentile "
+            "change from one frame to the next; the root's motion is not gated (0: off; default 1 "
+            "under the tracking recipe, off under the paper's).",
+        ),
+    ] = None,
     foot_lock: Annotated[
         bool,
         typer.Option(
@@ -518,6 +527,8 @@ def synthesize(
         synthesis = dataclasses.replace(synthesis, reset_every=reset_every)
     if confine is not None:
         synthesis = dataclasses.replace(synthesis, confine=confine)
+    if pose_gate is not None:
+        synthesis = dataclasses.replace(synthesis, pose_gate=pose_gate)
     opts = SynthesizeOptions(
         run=run,
         start=parse_start(start),
@@ -539,6 +550,7 @@ def synthesize(
         f"foot skating {_fmt(r.foot_skating, 2)}"
         + (f" ({_fmt(r.foot_skating_unlocked, 2)} before the foot lock)" if opts.foot_lock else "")
         + (f", {r.confined} frames confined" if r.confine > 0 else "")
+        + (f", {r.gated} frames' poses gated" if r.pose_gate > 0 else "")
         + (
             f"; commanded {r.commanded_speed:.2f} m/s at the end, "
             f"walked {r.walked_speed:.2f} m/s over the last 10 s"

@@ -19,7 +19,8 @@ from ..dynamics.streaming import StreamingDYN
 from ..dynamics.tracking import TrackTable
 from ..dynamics.train import median_step
 from ..errors import MotionManifoldError
-from ..features.pose import YAW_RATE
+from ..features.pose import FORWARD, LATERAL, YAW_RATE
+from .gate import group_rate_limits
 from .phase import GaitPhases
 from .schedule import Start, start_row
 from .speed import SpeedMap
@@ -74,6 +75,20 @@ class SynthesisContext:
     def styles(self) -> tuple[TrialStyle, ...]:
         """What each training trial does: walks straight, veers, turns or stops (see .styles)."""
         return trial_styles(self.latent.frames)
+
+    @cached_property
+    def gate_groups(self) -> tuple[slice, ...]:
+        """The pose-feature column groups the pose gate bounds (.gate): every group of the layout
+        but the root's velocities and yaw rate, which move the root (the control's business)."""
+        free = {FORWARD, LATERAL, YAW_RATE}
+        return tuple(g for g in self.latent.frames.layout.groups() if not set(range(g.start, g.stop)) & free)
+
+    @cached_property
+    def gate_limits(self) -> Array:
+        """(G,) each of :attr:`gate_groups`' frame-to-frame change at the gate's quantile over the
+        training trials (standardized units): the gate's limits at factor 1."""
+        f = self.latent.frames
+        return group_rate_limits(f.Y, f.bounds, self.gate_groups)
 
     @cached_property
     def speeds(self) -> SpeedMap:

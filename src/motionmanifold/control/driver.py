@@ -36,6 +36,7 @@ from .cadence import PhaseMeter, StrideRates, cadence_update
 from .confidence import confine, confine_for
 from .context import SynthesisContext
 from .controller import ControlContext, Controller, Frame
+from .gate import PoseGate, gate_for
 from .heading import HeadingConfig, HeadingTarget, steer, wrap, wrapped_degrees
 from .pace import DataPace, pace_factor, predicted_steps
 from .speed import (
@@ -126,6 +127,7 @@ class Driver:
         "_pose_weight",
         "_snap_offset",
         "_snap_age",
+        "gated",
     )
 
     def __init__(
@@ -142,6 +144,7 @@ class Driver:
         heading: HeadingConfig | None = None,
         headings: Sequence[float] | None = None,
         confine: float | None = None,
+        pose_gate: float | None = None,
     ) -> None:
         """``history`` (B, n, d): each character's n latest latent states. ``default``: what None
         means, "own" or "hold" (see the module); ``start_tracks`` (B,): the track each character
@@ -150,7 +153,10 @@ class Driver:
         heading commands are measured against. ``confine``: each new state whose GP variance is
         above this fraction of the prior variance is moved back towards the nearest training
         latent until it is not (see :mod:`.confidence`; 0 is off, None the recipe's default:
-        0.45 under the tracking recipe, off under the paper's)."""
+        0.45 under the tracking recipe, off under the paper's). ``pose_gate``: each part of the
+        shown body moves at most this multiple of the training frames' change from one frame to
+        the next (see :mod:`.gate`; 0 is off, None the recipe's default: 1 under the tracking
+        recipe, off under the paper's)."""
         if not 0.0 <= track_gain <= 1.0:
             raise MotionManifoldError(f"track gain must be in [0, 1], got {track_gain}")
         if default not in ("own", "hold"):
@@ -241,6 +247,12 @@ class Driver:
         # PCA's, has none to bound)
         self.confine_limit = confine * ctx.prior_variance if ctx.prior_variance > 0 else 0.0
         self.confined = np.zeros(B, dtype=bool)  # whose state was confined at the last step
+        gate = gate_for(pose_gate, ctx.recipe)
+        if not (math.isfinite(gate) and gate >= 0.0):
+            raise MotionManifoldError(f"pose gate must be a number >= 0 (0: off), got {gate}")
+        self.pose_gate = gate
+        self._gate = None if gate == 0 else PoseGate(ctx.gate_groups, gate * ctx.gate_limits, ctx.device)
+        self.gated = np.zeros(B, dtype=bool)  # whose shown pose the gate held back at the last step
         self._held: list[Command] = [None] * B  # what None stands for under "hold"
         # the speed of the gait each character last followed (its start trial's, a trial's, a
         # speed command's final one), what SpeedConfig.own_warp keeps under default control; NaN:
@@ -255,7 +267,7 @@ class Driver:
                 self.command(b, None)
         self.net_walked.observe(self._forward_speed(self.controller.pose))
         self._observe(self.controller.pose, first=True)
-        # the pose each character was last shown in (kept under HeadingConfig.inertia)
+        # the pose each character was last shown in (kept under HeadingConfig.inertia and the gate)
         self._last_pose = self.controller.pose.clone()
 
     @property
@@ -297,11 +309,25 @@ class Driver:
         """Append ``other``'s characters (their commands and state) to this batch."""
         if other.ctx is not self.ctx:
             raise MotionManifoldError("extend: the drivers control different runs")
-        mine = (self.speed, self.default, self.track_gain, self.heading_cfg, self.confine_limit)
-        theirs = (other.speed, other.default, other.track_gain, other.heading_cfg, other.confine_limit)
+        mine = (
+            self.speed,
+            self.default,
+            self.track_gain,
+            self.heading_cfg,
+            self.confine_limit,
+            self.pose_gate,
+        )
+        theirs = (
+            other.speed,
+            other.default,
+            other.track_gain,
+            other.heading_cfg,
+            other.confine_limit,
+            other.pose_gate,
+        )
         if theirs != mine:
             raise MotionManifoldError(
-                "extend: the drivers have different speed, default, track or confine settings"
+                "extend: the drivers have different speed, default, track, confine or gate settings"
             )
         B = self.batch
         if self._governor is not None or other._governor is not None:
@@ -589,6 +615,11 @@ class Driver:
             frame = self._turn_yaw(frame, on_turn)
         if self.heading_cfg.inertia > 0:
             frame = self._settle(frame, on_turn, turning_before)
+        if self._gate is not None:
+            pose, held = self._gate.apply(self._last_pose, frame.pose)
+            self.gated[:] = held.cpu().numpy()
+            frame = Frame(frame.latent, pose)
+        if self.heading_cfg.inertia > 0 or self._gate is not None:
             self._last_pose = frame.pose.clone()
         self.net_walked.observe(self._forward_speed(frame.pose))
         if (self.rate != 1.0).any():

@@ -19,6 +19,7 @@ learned. The per-step work is :class:`.driver.Driver`'s; this module turns sched
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -61,6 +62,11 @@ class SynthesisConfig:
     # keeps every frame on the manifold by construction: what it costs the gait is measured apart
     # (bench_speed.py --also confine=F, bench_steering.py --confine F)
     confine: float | None = None
+    # beyond the paper: each part of the shown body (a joint's rotation, the root's tilt and
+    # height) moves at most this multiple of the training frames' 99.9th-percentile change from
+    # one frame to the next (control/gate.py); 0 is off, None the recipe's default (1 under the
+    # tracking recipe, off under the paper's). The root's motion is not gated
+    pose_gate: float | None = None
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.track_gain <= 1.0:
@@ -73,6 +79,8 @@ class SynthesisConfig:
             raise MotionManifoldError(f"off-manifold fraction must be in (0, 1], got {self.off_manifold}")
         if self.confine is not None and not 0.0 <= self.confine <= 1.0:
             raise MotionManifoldError(f"--confine must be in [0, 1] (0: off), got {self.confine}")
+        if self.pose_gate is not None and not (math.isfinite(self.pose_gate) and self.pose_gate >= 0):
+            raise MotionManifoldError(f"--pose-gate must be a number >= 0 (0: off), got {self.pose_gate}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,6 +101,8 @@ class Synthesis:
     speed_command: Array | None = None
     # (B, T) the goal heading of each frame under a heading target (radians, + left), NaN elsewhere
     heading_command: Array | None = None
+    # (B, T) which frames' shown poses the pose gate held back (SynthesisConfig.pose_gate)
+    gated: NDArray[np.bool_] | None = None
 
     def __len__(self) -> int:
         return int(self.latents.shape[0])
@@ -129,6 +139,7 @@ def synthesize(
         start_tracks=[None if s.trial is None else ctx.track_index(s.trial) for s in starts],
         heading=config.heading,
         confine=config.confine,
+        pose_gate=config.pose_gate,
     )
     # the frames at which each character's command changes, and to what
     changes: dict[int, dict[int, Command]] = {}
@@ -142,6 +153,7 @@ def synthesize(
     commanded = np.full((B, T), np.nan)
     goals = np.full((B, T), np.nan)
     confined = np.zeros((B, T), dtype=bool)
+    gated = np.zeros((B, T), dtype=bool)
     for k in range(1, T):
         for b, cmd in changes.get(k, {}).items():
             driver.command(b, cmd)
@@ -151,6 +163,7 @@ def synthesize(
         goals[:, k] = driver.goal
         frame = driver.step()
         confined[:, k] = driver.confined
+        gated[:, k] = driver.gated
         latents.append(frame.latent.clone())
         poses.append(frame.pose.clone())
     path = torch.stack(latents, dim=1).double()
@@ -163,7 +176,16 @@ def synthesize(
     limit = config.off_manifold * ctx.prior_variance if ctx.prior_variance > 0 else np.inf
     st = stability(path, variance, ctx.data_step, limit)
     return Synthesis(
-        x, y, variance, variance > limit, control.astype(str), st.stable_frames, confined, commanded, goals
+        x,
+        y,
+        variance,
+        variance > limit,
+        control.astype(str),
+        st.stable_frames,
+        confined,
+        commanded,
+        goals,
+        gated,
     )
 
 

@@ -308,7 +308,8 @@ def _scheduled(
 @dataclass(frozen=True)
 class SequencePart:
     """One part of SEQUENCE, from its command to the next: foot skating, mean jerk (m/s^3) and
-    the largest frame-to-frame joint move relative to the root (m), and at which frame."""
+    the largest frame-to-frame joint move relative to the root (m), and at which frame; the share
+    of its frames whose shown pose the pose gate held back (SynthesisConfig.pose_gate)."""
 
     name: str
     first: int
@@ -317,6 +318,7 @@ class SequencePart:
     jerk: float
     pose_change: float
     at: int
+    gated: float = 0.0
 
 
 def sequence_parts(ctx: SynthesisContext, config: SynthesisConfig) -> tuple[list[SequencePart], Motion]:
@@ -335,9 +337,17 @@ def sequence_parts(ctx: SynthesisContext, config: SynthesisConfig) -> tuple[list
     for (a, b), (*_, name) in zip(pairwise([*firsts, frames]), SEQUENCE, strict=True):
         part = motion.slice(a - 1, b)  # from the frame before the command: its first change counts
         moves = pose_changes(part)
+        held = 0.0 if syn.gated is None else float(syn.gated[0, a:b].mean())
         out.append(
             SequencePart(
-                name, a, b, foot_skating(part), mean_jerk(part), float(moves.max()), a + int(moves.argmax())
+                name,
+                a,
+                b,
+                foot_skating(part),
+                mean_jerk(part),
+                float(moves.max()),
+                a + int(moves.argmax()),
+                held,
             )
         )
     return out, motion

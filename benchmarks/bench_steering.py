@@ -1,7 +1,7 @@
 """Does control steer? Every figure of the issue "Control that steers", for each recipe side by side.
 
     python benchmarks/bench_steering.py RUN [--recipes paper tracking] [--variants full]
-        [--frames 10000] [--hold 600] [--quick] [--track-gain G]
+        [--frames 10000] [--hold 600] [--quick] [--track-gain G] [--confine F] [--pose-gate F]
 
 RUN holds a fitted manifold and the trained DYNs (`motionmanifold train RUN --recipe R`). Printed
 per recipe and variant:
@@ -32,7 +32,9 @@ SpeedConfig.cadence = G (the cadence governor's gain, control/cadence.py).
 ``--confine F`` synthesizes everything with SynthesisConfig.confine = F (beyond the paper: each new
 state whose GP variance is above F times the prior variance moved back towards the nearest training
 latent until it is not, control/confidence.py; below the off-manifold fraction, 0.5, no frame is
-off the manifold by construction, and the other figures say what it costs).
+off the manifold by construction, and the other figures say what it costs). ``--pose-gate F``
+with SynthesisConfig.pose_gate = F (beyond the paper: each part of the shown body moves at most F
+times the training frames' change a frame, control/gate.py; 0: off).
 ``--quick`` shortens everything (a smoke run: 1,200 frames, a subset of pairs, fewer samples).
 ``--unseen FILE`` (with RUN fitted with ``fit --exclude`` that trial): control by the file, held
 from frame 300 for --hold frames from every trial: its speed against the file's, and the MMD
@@ -49,6 +51,7 @@ import numpy as np
 
 from motionmanifold.control.confidence import confine_for
 from motionmanifold.control.context import SynthesisContext
+from motionmanifold.control.gate import gate_for
 from motionmanifold.control.schedule import ControlSegment, Start
 from motionmanifold.control.speed import SpeedConfig
 from motionmanifold.control.synthesis import SynthesisConfig, synthesize
@@ -116,7 +119,13 @@ def held_rows(label: str, h: HeldControl, real: RealGait, labeller: TrialLabelle
 
 
 def unseen_rows(
-    ctx: SynthesisContext, real: RealGait, labeller: TrialLabeller, path: Path, hold: int, confine: float
+    ctx: SynthesisContext,
+    real: RealGait,
+    labeller: TrialLabeller,
+    path: Path,
+    hold: int,
+    confine: float | None,
+    pose_gate: float | None,
 ) -> None:
     target = load_file_target(path, ctx.latent.frames, ctx.latent.decoder, ctx.latent.X, ctx.n)
     ctx.add_target(target)
@@ -125,7 +134,9 @@ def unseen_rows(
     names = ctx.latent.frames.names
     starts = [Start(trial=n, phase=0.3) for n in names]
     plan = [[ControlSegment(300, hold, trial=target.name)] for _ in names]
-    s = synthesize(ctx, starts, plan, SynthesisConfig(frames=300 + hold, confine=confine))
+    s = synthesize(
+        ctx, starts, plan, SynthesisConfig(frames=300 + hold, confine=confine, pose_gate=pose_gate)
+    )
     nearest = set(np.argsort(np.abs(real.speeds - target.speed))[:2].tolist())
     speeds, hits, total = [], 0, 0
     for y in s.poses:
@@ -202,6 +213,12 @@ def main() -> None:
         default=SynthesisConfig.confine,
         help="SynthesisConfig's (0: off; default: the recipe's, 0.45 under the tracking recipe)",
     )
+    ap.add_argument(
+        "--pose-gate",
+        type=float,
+        default=SynthesisConfig.pose_gate,
+        help="SynthesisConfig's (0: off; default: the recipe's, 1 under the tracking recipe)",
+    )
     args = ap.parse_args()
     speed = SpeedConfig(
         track_warp=args.track_warp,
@@ -255,6 +272,8 @@ def main() -> None:
         gain += f", cadence gain {args.cadence:g}" if args.cadence else ""
         bound = confine_for(args.confine, rule)
         gain += f", confine {bound:g}" if bound else ""
+        gate = gate_for(args.pose_gate, rule)
+        gain += f", pose gate {gate:g}" if gate else ""
         print(f"\n== {variant}, recipe {recipe}, track rule {rule}{gain} ({len(trained.log)} epochs)")
         if "own" not in args.skip:
             for default in ("own", "hold"):
@@ -268,6 +287,7 @@ def main() -> None:
                     track_gain=args.track_gain,
                     speed=speed,
                     confine=args.confine,
+                    pose_gate=args.pose_gate,
                 )
                 print(own_row(f"own gait, default {default}", g, real), flush=True)
         if "held" not in args.skip:
@@ -280,6 +300,7 @@ def main() -> None:
                 track_gain=args.track_gain,
                 speed=speed,
                 confine=args.confine,
+                pose_gate=args.pose_gate,
             )
             for row in held_rows("held target control", h, real, labeller):
                 print(row, flush=True)
@@ -294,6 +315,7 @@ def main() -> None:
                 track_gain=args.track_gain,
                 speed=speed,
                 confine=args.confine,
+                pose_gate=args.pose_gate,
             )
             for row in held_rows("held 300, then released", h, real, labeller):
                 print(row, flush=True)
@@ -309,6 +331,7 @@ def main() -> None:
                         track_gain=args.track_gain,
                         speed=speed,
                         confine=args.confine,
+                        pose_gate=args.pose_gate,
                     ),
                 )
                 within = tr.r_q[tr.switch : tr.switch + 60]
@@ -321,7 +344,9 @@ def main() -> None:
                     flush=True,
                 )
         if "stab" not in args.skip:
-            stab = StabilizationConfig(frames=min(frames, 1000), speed=speed, confine=args.confine)
+            stab = StabilizationConfig(
+                frames=min(frames, 1000), speed=speed, confine=args.confine, pose_gate=args.pose_gate
+            )
             st = stabilization(ctx, labeller, stab)
             diag = Stabilization.diagonal_mass
             near = Stabilization.near_diagonal_mass
@@ -330,7 +355,7 @@ def main() -> None:
             text += f"(real {near(st.reference):.3f})"
             print(f"{'stabilization (Fig. 4)':<26} {text}", flush=True)
         if args.unseen is not None:
-            unseen_rows(ctx, real, labeller, args.unseen, args.hold, args.confine)
+            unseen_rows(ctx, real, labeller, args.unseen, args.hold, args.confine, args.pose_gate)
         print(f"  ({time.perf_counter() - t0:.0f} s)")
 
 

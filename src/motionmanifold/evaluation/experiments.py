@@ -43,6 +43,7 @@ class StabilizationConfig:
     # keeps the start trial's speed by the time warp
     speed: SpeedConfig = field(default_factory=SpeedConfig)
     confine: float | None = SynthesisConfig.confine  # beyond the paper (control/confidence.py)
+    pose_gate: float | None = SynthesisConfig.pose_gate  # beyond the paper (control/gate.py)
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,7 @@ class TransitionConfig:
     reset_every: int = SynthesisConfig.reset_every
     track_gain: float = SynthesisConfig.track_gain
     confine: float | None = SynthesisConfig.confine  # beyond the paper (control/confidence.py)
+    pose_gate: float | None = SynthesisConfig.pose_gate  # beyond the paper (control/gate.py)
     # beyond the paper, under the tracking recipe: the followed trial's speed kept by the time warp
     # (track_warp), and the target's after it, under default control (own_warp)
     speed: SpeedConfig = field(default_factory=SpeedConfig)
@@ -166,7 +168,13 @@ def stabilization(
         ctx,
         starts,
         [[] for _ in starts],
-        SynthesisConfig(frames=cfg.frames, reset_every=cfg.reset_every, speed=cfg.speed, confine=cfg.confine),
+        SynthesisConfig(
+            frames=cfg.frames,
+            reset_every=cfg.reset_every,
+            speed=cfg.speed,
+            confine=cfg.confine,
+            pose_gate=cfg.pose_gate,
+        ),
     )
     n = cfg.frames // cfg.window
     windows = s.poses[:, : n * cfg.window].reshape(len(starts) * n, cfg.window, -1)
@@ -203,6 +211,7 @@ def transition(
         track_gain=cfg.track_gain,
         speed=cfg.speed,
         confine=cfg.confine,
+        pose_gate=cfg.pose_gate,
     )
     s = synthesize(ctx, starts, plans, synthesis)
     L = cfg.label_window

@@ -190,6 +190,25 @@ def _motions(ctx: SynthesisContext, poses: Array) -> list[Motion]:
     return [ctx.latent.frames.decode(p) for p in poses]
 
 
+def _synthesis(
+    frames: int,
+    default: str,
+    track_gain: float,
+    speed: SpeedConfig | None,
+    confine: float | None,
+    pose_gate: float | None,
+) -> SynthesisConfig:
+    """The synthesis options the steering measures share (None: the defaults)."""
+    return SynthesisConfig(
+        frames=frames,
+        default=default,
+        track_gain=track_gain,
+        speed=speed or SpeedConfig(),
+        confine=confine,
+        pose_gate=pose_gate,
+    )
+
+
 def own_gait(
     ctx: SynthesisContext,
     real: RealGait,
@@ -202,15 +221,14 @@ def own_gait(
     track_gain: float = 0.0,
     speed: SpeedConfig | None = None,
     confine: float | None = None,
+    pose_gate: float | None = None,
 ) -> OwnGait:
     """Every trial x ``phases`` random phases, ``frames`` frames under default control."""
     rng = np.random.default_rng(seed)
     names = ctx.latent.frames.names
     starts = [Start(trial=n, phase=float(rng.uniform(0, 0.9))) for n in names for _ in range(phases)]
     initial = np.repeat(np.arange(len(names)), phases)
-    cfg = SynthesisConfig(
-        frames=frames, default=default, track_gain=track_gain, speed=speed or SpeedConfig(), confine=confine
-    )
+    cfg = _synthesis(frames, default, track_gain, speed, confine, pose_gate)
     tails: list[GaitSample] = []
     off: list[int] = []
     finite = True
@@ -269,6 +287,7 @@ def held_control(
     track_gain: float = 0.0,
     speed: SpeedConfig | None = None,
     confine: float | None = None,
+    pose_gate: float | None = None,
 ) -> HeldControl:
     """Every ordered pair (p, q), p != q (or ``pairs``), from a random phase of p: default control
     until ``switch``, q for ``hold`` frames, then ``release`` frames of default control."""
@@ -282,17 +301,11 @@ def held_control(
     windows: list[Array] = []
     window = round(ctx.latent.frames.fps)
     confined = 0
+    cfg = _synthesis(frames, default, track_gain, speed, confine, pose_gate)
     for lo in range(0, len(todo), batch):
         chunk = todo[lo : lo + batch]
         starts = [Start(trial=names[p], phase=float(rng.uniform(0, 0.9))) for p, _ in chunk]
         schedules = [[ControlSegment(switch, hold, trial=names[q])] for _, q in chunk]
-        cfg = SynthesisConfig(
-            frames=frames,
-            default=default,
-            track_gain=track_gain,
-            speed=speed or SpeedConfig(),
-            confine=confine,
-        )
         s = synthesize(ctx, starts, schedules, cfg)
         confined += int(s.confined.sum())
         for (_, q), m, o, y in zip(chunk, _motions(ctx, s.poses), s.off_manifold, s.poses, strict=True):

@@ -1,10 +1,12 @@
 """The pose gate (SynthesisConfig.pose_gate, control/gate.py) side by side with the gate off.
 
     python benchmarks/bench_gate.py RUN [--recipe tracking] [--variant full] [--gates 0 1]
-        [--frames 900] [--switch 300] [--trials 4] [--speeds 1.0 1.8]
+        [--joint-gates J ...] [--frames 900] [--switch 300] [--trials 4] [--speeds 1.0 1.8]
 
 RUN holds a fitted manifold and a trained DYN (any subject). The same syntheses under each gate
-factor (default 0 = off and 1 = the tracking recipe's default), printed per case and factor:
+factor (default 0 = off and 1 = the tracking recipe's default), and with ``--joint-gates`` rows
+of the default pose gate and the joint gate at these factors (SynthesisConfig.joint_gate: no joint
+moves further a frame than J times the training frames' largest move), printed per case and row:
 - the share of character-frames whose shown pose the gate held back;
 - the largest frame-to-frame joint move relative to the root (m) after the switch, of any
   character and the median of the characters' largest, against the real trials' largest and
@@ -12,7 +14,7 @@ factor (default 0 = off and 1 = the tracking recipe's default), printed per case
 - foot skating and jerk (m/s^3) after the switch, the characters' mean;
 - whether the latent states and the root's motion are those of the gate off (they must be:
   the gate only bounds the body's pose);
-- the gate's own cost per step for 1,000 characters, half of them held back (best of 50).
+- the gates' own cost per step for 1,000 characters, half of them held back.
 Cases: default control from --trials trials spread over the data's speeds (own gait), held
 target control between every ordered pair of them (switch at --switch), and speed steps between
 --speeds from the slowest and the fastest of them. On data with turning trials (subject 16) also
@@ -31,7 +33,7 @@ import torch
 
 from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.driver import ROOT_MOTION
-from motionmanifold.control.gate import PoseGate
+from motionmanifold.control.gate import JointGate, PoseGate
 from motionmanifold.control.schedule import Start, parse_control
 from motionmanifold.control.styles import STRAIGHT, TURN, of_kind
 from motionmanifold.control.synthesis import Synthesis, SynthesisConfig, synthesize
@@ -87,6 +89,7 @@ def main() -> None:
     ap.add_argument("--recipe", default="tracking", choices=["tracking", "paper"])
     ap.add_argument("--variant", default="full")
     ap.add_argument("--gates", type=float, nargs="+", default=[0.0, 1.0])
+    ap.add_argument("--joint-gates", type=float, nargs="*", default=[])
     ap.add_argument("--frames", type=int, default=900)
     ap.add_argument("--switch", type=int, default=300)
     ap.add_argument("--trials", type=int, default=4)
@@ -99,17 +102,21 @@ def main() -> None:
     real = real_pose_changes(ctx)
     print(
         f"run {args.run} ({args.variant}, {args.recipe}); real trials' largest joint move "
-        f"{real.max():.3f} m, median {np.median(real):.3f} m"
+        f"{real.max():.3f} m, median {np.median(real):.3f} m; the joint gate's limit at 1: "
+        f"{ctx.joint_limit:.3f} m (the heading removed)"
     )
+    rows = [(g, 0.0) for g in args.gates] + [(1.0, j) for j in args.joint_gates]
+    label = {r: f"gate {r[0]:g}" + (f", joint gate {r[1]:g}" if r[1] else "") for r in rows}
     root = list(ROOT_MOTION)
     for name, (starts, schedules) in cases(ctx, args.trials, args.switch, args.speeds).items():
         print(
             f"\n{name} ({len(starts)} characters, {args.frames} frames, measured from frame {args.switch}):"
         )
         base: Synthesis | None = None
-        for g in args.gates:
+        for g, j in rows:
             t0 = time.perf_counter()
-            syn = synthesize(ctx, starts, schedules, SynthesisConfig(frames=args.frames, pose_gate=g))
+            cfg = SynthesisConfig(frames=args.frames, pose_gate=g, joint_gate=j)
+            syn = synthesize(ctx, starts, schedules, cfg)
             took = time.perf_counter() - t0
             m = measure(ctx, syn, args.switch)
             same = ""
@@ -119,9 +126,9 @@ def main() -> None:
                 kept = np.array_equal(syn.latents, base.latents) and np.array_equal(
                     syn.poses[..., root], base.poses[..., root]
                 )
-                same = f"  states and root as gate {args.gates[0]:g}: {kept}"
+                same = f"  states and root as {label[rows[0]]}: {kept}"
             print(
-                f"  gate {g:g}: held back {m['gated']:.1%} of frames; largest joint move "
+                f"  {label[(g, j)]}: held back {m['gated']:.1%} of frames; largest joint move "
                 f"{m['move_max']:.3f} m (median of characters {m['move_median']:.3f}); skating "
                 f"{m['skating']:.2f}; jerk {m['jerk']:,.0f}; {took:.0f} s{same}"
             )
@@ -137,12 +144,25 @@ def main() -> None:
         gate.apply(shown, new)
         times.append(time.perf_counter() - t0)
     print(f"\nthe gate's cost: {min(times) * 1e3:.2f} ms a step for 1,000 characters (half held back)")
+    gated = np.ones(D, dtype=bool)
+    gated[list(ROOT_MOTION)] = False
+    joint = JointGate(ctx.body, ctx.joint_limit, gated)
+    shown_joints = ctx.body.positions(shown)
+    times = []
+    for _ in range(10):
+        t0 = time.perf_counter()
+        joint.apply(shown, shown_joints, new)
+        times.append(time.perf_counter() - t0)
+    print(
+        f"the joint gate's cost: {min(times) * 1e3:.2f} ms a step for 1,000 characters (half held back; "
+        "best of 10)"
+    )
     if of_kind(ctx.styles, TURN):
         print("\nthe README's sequence: part, skating, jerk, largest joint move m (frame), frames held back")
-        for g in args.gates:
-            parts, _ = sequence_parts(ctx, replace(SynthesisConfig(), pose_gate=g))
+        for g, j in rows:
+            parts, _ = sequence_parts(ctx, replace(SynthesisConfig(), pose_gate=g, joint_gate=j))
             print(
-                f"  gate {g:g}: "
+                f"  {label[(g, j)]}: "
                 + "; ".join(
                     f"{p.name} {p.skating:.2f} {p.jerk:,.0f} {p.pose_change:.3f} ({p.at}) {p.gated:.0%}"
                     for p in parts

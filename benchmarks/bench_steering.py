@@ -34,7 +34,9 @@ state whose GP variance is above F times the prior variance moved back towards t
 latent until it is not, control/confidence.py; below the off-manifold fraction, 0.5, no frame is
 off the manifold by construction, and the other figures say what it costs). ``--pose-gate F``
 with SynthesisConfig.pose_gate = F (beyond the paper: each part of the shown body moves at most F
-times the training frames' change a frame, control/gate.py; 0: off).
+times the training frames' change a frame, control/gate.py; 0: off); ``--joint-gate F`` with
+SynthesisConfig.joint_gate = F (no joint moves further a frame than F times the data's largest
+move; 0: off).
 ``--quick`` shortens everything (a smoke run: 1,200 frames, a subset of pairs, fewer samples).
 ``--unseen FILE`` (with RUN fitted with ``fit --exclude`` that trial): control by the file, held
 from frame 300 for --hold frames from every trial: its speed against the file's, and the MMD
@@ -51,7 +53,7 @@ import numpy as np
 
 from motionmanifold.control.confidence import confine_for
 from motionmanifold.control.context import SynthesisContext
-from motionmanifold.control.gate import gate_for
+from motionmanifold.control.gate import gate_for, joint_gate_for
 from motionmanifold.control.schedule import ControlSegment, Start
 from motionmanifold.control.speed import SpeedConfig
 from motionmanifold.control.synthesis import SynthesisConfig, synthesize
@@ -126,6 +128,7 @@ def unseen_rows(
     hold: int,
     confine: float | None,
     pose_gate: float | None,
+    joint_gate: float | None,
 ) -> None:
     target = load_file_target(path, ctx.latent.frames, ctx.latent.decoder, ctx.latent.X, ctx.n)
     ctx.add_target(target)
@@ -134,9 +137,8 @@ def unseen_rows(
     names = ctx.latent.frames.names
     starts = [Start(trial=n, phase=0.3) for n in names]
     plan = [[ControlSegment(300, hold, trial=target.name)] for _ in names]
-    s = synthesize(
-        ctx, starts, plan, SynthesisConfig(frames=300 + hold, confine=confine, pose_gate=pose_gate)
-    )
+    cfg = SynthesisConfig(frames=300 + hold, confine=confine, pose_gate=pose_gate, joint_gate=joint_gate)
+    s = synthesize(ctx, starts, plan, cfg)
     nearest = set(np.argsort(np.abs(real.speeds - target.speed))[:2].tolist())
     speeds, hits, total = [], 0, 0
     for y in s.poses:
@@ -219,6 +221,12 @@ def main() -> None:
         default=SynthesisConfig.pose_gate,
         help="SynthesisConfig's (0: off; default: the recipe's, 1 under the tracking recipe)",
     )
+    ap.add_argument(
+        "--joint-gate",
+        type=float,
+        default=SynthesisConfig.joint_gate,
+        help="SynthesisConfig's (0: off; default: the recipe's, 1 under the tracking recipe)",
+    )
     args = ap.parse_args()
     speed = SpeedConfig(
         track_warp=args.track_warp,
@@ -274,6 +282,8 @@ def main() -> None:
         gain += f", confine {bound:g}" if bound else ""
         gate = gate_for(args.pose_gate, rule)
         gain += f", pose gate {gate:g}" if gate else ""
+        joints = joint_gate_for(args.joint_gate, rule)
+        gain += f", joint gate {joints:g}" if joints else ""
         print(f"\n== {variant}, recipe {recipe}, track rule {rule}{gain} ({len(trained.log)} epochs)")
         if "own" not in args.skip:
             for default in ("own", "hold"):
@@ -288,6 +298,7 @@ def main() -> None:
                     speed=speed,
                     confine=args.confine,
                     pose_gate=args.pose_gate,
+                    joint_gate=args.joint_gate,
                 )
                 print(own_row(f"own gait, default {default}", g, real), flush=True)
         if "held" not in args.skip:
@@ -301,6 +312,7 @@ def main() -> None:
                 speed=speed,
                 confine=args.confine,
                 pose_gate=args.pose_gate,
+                joint_gate=args.joint_gate,
             )
             for row in held_rows("held target control", h, real, labeller):
                 print(row, flush=True)
@@ -316,6 +328,7 @@ def main() -> None:
                 speed=speed,
                 confine=args.confine,
                 pose_gate=args.pose_gate,
+                joint_gate=args.joint_gate,
             )
             for row in held_rows("held 300, then released", h, real, labeller):
                 print(row, flush=True)
@@ -332,6 +345,7 @@ def main() -> None:
                         speed=speed,
                         confine=args.confine,
                         pose_gate=args.pose_gate,
+                        joint_gate=args.joint_gate,
                     ),
                 )
                 within = tr.r_q[tr.switch : tr.switch + 60]
@@ -345,7 +359,11 @@ def main() -> None:
                 )
         if "stab" not in args.skip:
             stab = StabilizationConfig(
-                frames=min(frames, 1000), speed=speed, confine=args.confine, pose_gate=args.pose_gate
+                frames=min(frames, 1000),
+                speed=speed,
+                confine=args.confine,
+                pose_gate=args.pose_gate,
+                joint_gate=args.joint_gate,
             )
             st = stabilization(ctx, labeller, stab)
             diag = Stabilization.diagonal_mass
@@ -355,7 +373,9 @@ def main() -> None:
             text += f"(real {near(st.reference):.3f})"
             print(f"{'stabilization (Fig. 4)':<26} {text}", flush=True)
         if args.unseen is not None:
-            unseen_rows(ctx, real, labeller, args.unseen, args.hold, args.confine, args.pose_gate)
+            unseen_rows(
+                ctx, real, labeller, args.unseen, args.hold, args.confine, args.pose_gate, args.joint_gate
+            )
         print(f"  ({time.perf_counter() - t0:.0f} s)")
 
 

@@ -7,7 +7,7 @@ hold, and do walk <-> run speed changes work?
         [--figures DIR]
         [--skip-held] [--decoded-yaw] [--gp-pose] [--pose-fade S] [--inertia S] [--no-gap]
         [--top-pull P] [--cadence G]
-        [--blend states|nearest] [--confine F] [--pose-gate F]
+        [--blend states|nearest] [--confine F] [--pose-gate F] [--joint-gate F]
 
 RUN holds a fitted manifold of subject 16 (or any data with turning trials) and a trained DYN.
 Printed (aims of the issue "Beyond straight walking" in brackets):
@@ -39,7 +39,7 @@ import torch
 
 from motionmanifold.control.confidence import confine_for
 from motionmanifold.control.context import SynthesisContext
-from motionmanifold.control.gate import gate_for
+from motionmanifold.control.gate import gate_for, joint_gate_for
 from motionmanifold.control.heading import HeadingConfig
 from motionmanifold.control.speed import BLENDS, SpeedConfig
 from motionmanifold.control.styles import STRAIGHT, of_kind
@@ -119,6 +119,12 @@ def main() -> None:
         default=SynthesisConfig.pose_gate,
         help="SynthesisConfig.pose_gate (0: off; default: the recipe's, 1 under the tracking recipe)",
     )
+    ap.add_argument(
+        "--joint-gate",
+        type=float,
+        default=SynthesisConfig.joint_gate,
+        help="SynthesisConfig.joint_gate (0: off; default: the recipe's, 1 under the tracking recipe)",
+    )
     args = ap.parse_args()
     torch.set_num_threads(1)
     ctx = SynthesisContext.for_trained(load_trained(args.run, args.variant, recipe=args.recipe))
@@ -149,11 +155,13 @@ def main() -> None:
         ),
         confine=args.confine,
         pose_gate=args.pose_gate,
+        joint_gate=args.joint_gate,
     )
     print(
         f"run {args.run} ({args.variant}, {args.recipe}); {heading}; {config.speed}; "
         f"confine {confine_for(config.confine, args.recipe):g}; "
-        f"pose gate {gate_for(config.pose_gate, args.recipe):g}"
+        f"pose gate {gate_for(config.pose_gate, args.recipe):g}; "
+        f"joint gate {joint_gate_for(config.joint_gate, args.recipe):g}"
     )
 
     real = real_turns(ctx)
@@ -242,7 +250,7 @@ def main() -> None:
     real_moves = real_pose_changes(ctx)
     print(
         "\nthe README's sequence: part (frames), skating, jerk m/s^3, largest joint move m (frame), "
-        "frames the pose gate held back "
+        "frames the gates held back "
         f"[the real trials' most {real_moves.max():.3f}, median {np.median(real_moves):.3f}]"
     )
     for p in parts:

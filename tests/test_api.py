@@ -345,10 +345,14 @@ def test_a_confined_crowd_keeps_its_variance_within_the_bound_and_joins_only_its
 
 
 def test_a_gated_crowd_walks_as_an_ungated_one_and_joins_only_its_like(run: mm.Run) -> None:
-    """pose_gate= (control/gate.py): the tracking recipe's default is 1; the root and the latent
-    path are those without it; crowds of different gates do not join; bad values are refused."""
+    """pose_gate= and joint_gate= (control/gate.py): the tracking recipe's defaults are 1; the
+    root and the latent path are those without them; crowds of different gates do not join; bad
+    values are refused."""
     gated, free = (run.controller(starts=["07_12@0.3"], pose_gate=g) for g in (None, 0))
     assert gated.driver.pose_gate == 1.0 and free.driver.pose_gate == 0.0
+    assert gated.driver.joint_gate == 1.0
+    free = run.controller(starts=["07_12@0.3"], pose_gate=0, joint_gate=0)
+    assert free.driver.joint_gate == 0.0
     gated.set_speed(1.5)
     free.set_speed(1.5)
     for _ in range(30):
@@ -363,6 +367,10 @@ def test_a_gated_crowd_walks_as_an_ungated_one_and_joins_only_its_like(run: mm.R
         run.controller(starts=["07_04"], pose_gate=-1)
     with pytest.raises(mm.MotionManifoldError, match="pose_gate must be a number"):
         run.controller(starts=["07_04"], pose_gate="1")  # type: ignore[arg-type]
+    with pytest.raises(mm.MotionManifoldError, match="gate"):
+        gated.join(run.controller(starts=["07_04"], joint_gate=0))
+    with pytest.raises(mm.MotionManifoldError, match="joint_gate must be a number"):
+        run.controller(starts=["07_04"], joint_gate="1")  # type: ignore[arg-type]
 
 
 def test_a_recording_keeps_what_was_stepped_and_bounds_it(run: mm.Run, tmp_path: Path) -> None:

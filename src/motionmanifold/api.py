@@ -36,7 +36,7 @@ from .control.driver import (
     StopCommand,
     TrackCommand,
 )
-from .control.gate import gate_for
+from .control.gate import gate_for, joint_gate_for
 from .control.heading import HeadingTarget, wrapped_degrees
 from .control.schedule import Start, parse_start
 from .control.speed import SpeedConfig, SpeedTarget
@@ -201,6 +201,7 @@ class Run:
         headings: Sequence[float] | None = None,
         confine: float | None = None,
         pose_gate: float | None = None,
+        joint_gate: float | None = None,
     ) -> Crowd:
         """B characters, one per start (``TRIAL@PHASE``, ``TRIAL`` or a latent point ``x1,x2,...``),
         all under default control until commanded. ``default``: "own" (the paper's: a character's
@@ -213,7 +214,9 @@ class Run:
         None: 0.45 under the tracking recipe, off under the paper's); ``pose_gate`` > 0 lets each
         part of the shown body move at most that multiple of the training frames' change from one
         frame to the next (``synthesize --pose-gate``; 0: off, None: 1 under the tracking recipe,
-        off under the paper's)."""
+        off under the paper's); ``joint_gate`` > 0 lets no joint move further in a frame,
+        relative to the root, than that multiple of the training frames' largest move
+        (``synthesize --joint-gate``; the same defaults)."""
         if isinstance(starts, str):
             starts = [starts]
         if not all(isinstance(s, str) for s in starts):
@@ -224,6 +227,8 @@ class Run:
             raise MotionManifoldError(f"controller: confine must be a number in [0, 1], got {confine!r}")
         if pose_gate is not None and not _is_real(pose_gate):
             raise MotionManifoldError(f"controller: pose_gate must be a number >= 0, got {pose_gate!r}")
+        if joint_gate is not None and not _is_real(joint_gate):
+            raise MotionManifoldError(f"controller: joint_gate must be a number >= 0, got {joint_gate!r}")
         if not starts:
             raise MotionManifoldError(
                 "controller: starts is empty; give at least one start, e.g. ['07_04@0.3']"
@@ -231,7 +236,10 @@ class Run:
         parsed = [parse_start(s) for s in starts]
         bound = None if confine is None else float(confine)
         gate = None if pose_gate is None else float(pose_gate)
-        return Crowd(self, parsed, default, speed, precision, compile, positions, headings, bound, gate)
+        joints = None if joint_gate is None else float(joint_gate)
+        return Crowd(
+            self, parsed, default, speed, precision, compile, positions, headings, bound, gate, joints
+        )
 
     def to_motion(
         self, frames: Sequence[Frame], character: int = 0, name: str = "synthesis", foot_lock: bool = False
@@ -276,6 +284,7 @@ class Crowd:
         headings: Sequence[float] | None = None,
         confine: float | None = None,
         pose_gate: float | None = None,
+        joint_gate: float | None = None,
     ) -> None:
         ctx = run.ctx
         for s in starts:
@@ -296,6 +305,7 @@ class Crowd:
             compile,
             confine_for(confine, ctx.recipe),
             gate_for(pose_gate, ctx.recipe),
+            joint_gate_for(joint_gate, ctx.recipe),
         )
         history = torch.stack([ctx.history(s) for s in starts])
         B = len(starts)
@@ -311,6 +321,7 @@ class Crowd:
             headings=self._heading.tolist(),
             confine=confine,
             pose_gate=pose_gate,
+            joint_gate=joint_gate,
         )
         self._fps = run.fps
         self._xz = np.zeros((B, 2)) if positions is None else _placement(positions, B, 2, "positions")
@@ -467,9 +478,9 @@ class Crowd:
     ) -> list[int]:
         """More characters, started as :meth:`Run.controller` starts them and with this crowd's
         settings, stepped with the others from the next step on; their indices."""
-        default, speed, precision, compile, confine, gate = self._options
+        default, speed, precision, compile, confine, gate, joints = self._options
         new = self._run.controller(
-            starts, default, speed, precision, compile, positions, headings, confine, gate
+            starts, default, speed, precision, compile, positions, headings, confine, gate, joints
         )
         first = self.batch
         self.join(new)

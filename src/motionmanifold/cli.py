@@ -491,6 +491,15 @@ def synthesize(
             "under the tracking recipe, off under the paper's).",
         ),
     ] = None,
+    joint_gate: Annotated[
+        float | None,
+        typer.Option(
+            help="Beyond the paper: let no joint of the shown body move further in a frame, relative "
+            "to the root, than JOINT_GATE times the training frames' largest move (their 99.9th "
+            "percentile); the root's motion is not gated (0: off; default 1 under the tracking "
+            "recipe, off under the paper's).",
+        ),
+    ] = None,
     foot_lock: Annotated[
         bool,
         typer.Option(
@@ -529,6 +538,8 @@ def synthesize(
         synthesis = dataclasses.replace(synthesis, confine=confine)
     if pose_gate is not None:
         synthesis = dataclasses.replace(synthesis, pose_gate=pose_gate)
+    if joint_gate is not None:
+        synthesis = dataclasses.replace(synthesis, joint_gate=joint_gate)
     opts = SynthesizeOptions(
         run=run,
         start=parse_start(start),
@@ -550,7 +561,7 @@ def synthesize(
         f"foot skating {_fmt(r.foot_skating, 2)}"
         + (f" ({_fmt(r.foot_skating_unlocked, 2)} before the foot lock)" if opts.foot_lock else "")
         + (f", {r.confined} frames confined" if r.confine > 0 else "")
-        + (f", {r.gated} frames' poses gated" if r.pose_gate > 0 else "")
+        + (f", {r.gated} frames' poses gated" if r.pose_gate > 0 or r.joint_gate > 0 else "")
         + (
             f"; commanded {r.commanded_speed:.2f} m/s at the end, "
             f"walked {r.walked_speed:.2f} m/s over the last 10 s"

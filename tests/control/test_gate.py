@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,14 @@ import torch
 
 from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.driver import ROOT_MOTION, Driver, HeadingCommand
-from motionmanifold.control.gate import GATE_QUANTILE, STILL, PoseGate, gate_for, group_rate_limits
+from motionmanifold.control.gate import (
+    GATE_QUANTILE,
+    STILL,
+    PoseGate,
+    gate_for,
+    group_rate_limits,
+    joint_gate_for,
+)
 from motionmanifold.control.heading import HeadingConfig, HeadingTarget
 from motionmanifold.control.schedule import Start
 from motionmanifold.control.speed import SpeedTarget
@@ -79,8 +87,10 @@ def test_a_fast_group_moves_its_limit_towards_the_new_pose_and_catches_up() -> N
         PoseGate([slice(0, 2), slice(1, 3)], np.array([1.0, 1.0]))
 
 
-def test_the_gate_is_the_tracking_recipes_and_off_under_the_papers() -> None:
+def test_the_gates_are_the_tracking_recipes_and_off_under_the_papers() -> None:
     assert gate_for(None, "tracking") == 1.0 and gate_for(None, "paper") == 0.0
+    assert joint_gate_for(None, "tracking") == 1.0 and joint_gate_for(None, "paper") == 0.0
+    assert joint_gate_for(0.0, "tracking") == 0.0
     assert gate_for(0.0, "tracking") == 0.0 and gate_for(2.0, "paper") == 2.0
     with pytest.raises(MotionManifoldError, match="pose-gate"):
         SynthesisConfig(pose_gate=-1.0)
@@ -112,7 +122,8 @@ def test_a_gated_driver_shows_the_body_within_its_limits_and_decides_as_without(
     heading = HeadingConfig(inertia=0.0)  # the entry's jump unsmoothed: the gate alone acts on it
     factor = 0.5  # tighter than the data's own rate, so that it acts at once on a small fixture
     drivers = [
-        Driver(ctx, hist, start_tracks=start, heading=heading, pose_gate=g) for g in (factor, 0.0, 1e6)
+        Driver(ctx, hist, start_tracks=start, heading=heading, pose_gate=g, joint_gate=0.0)
+        for g in (factor, 0.0, 1e6)
     ]
     gated, plain, loose = drivers
     assert gated._gate is not None and plain._gate is None
@@ -145,10 +156,56 @@ def test_synthesis_reports_the_frames_the_gate_held_back(turning: TrainedDynamic
     from motionmanifold.control.synthesis import synthesize
 
     ctx = SynthesisContext.for_trained(turning)
-    cfg = SynthesisConfig(frames=40, pose_gate=0.5, heading=HeadingConfig(inertia=0.0))
+    cfg = SynthesisConfig(frames=40, pose_gate=0.5, joint_gate=0.0, heading=HeadingConfig(inertia=0.0))
     plan = [parse_control("3:speed=1.2,turn=90")]
     gated = synthesize(ctx, [Start("16_16", 0.3)], [plan], cfg)
-    plain = synthesize(ctx, [Start("16_16", 0.3)], [plan], replace(cfg, pose_gate=0.0))
+    plain = synthesize(ctx, [Start("16_16", 0.3)], [plan], replace(cfg, pose_gate=0.0, joint_gate=0.0))
     assert gated.gated is not None and gated.gated.shape == (1, 40) and gated.gated.any()
     assert plain.gated is not None and not plain.gated.any()
     assert np.array_equal(gated.latents, plain.latents)
+
+
+def test_the_joint_gate_bounds_the_largest_joint_move_and_decides_as_without(
+    turning: TrainedDynamics,
+) -> None:
+    """SynthesisConfig.joint_gate: through a turn's entry no joint of the shown body moves
+    further in a frame, relative to the root, than the factor times the data's largest move
+    (to the secant steps' precision), the frames it held back are flagged, and the states and
+    the root's motion are those without it; its limit is the training frames' 99.9th
+    percentile of that move."""
+    from motionmanifold.control.gate import joint_move_limit
+
+    ctx = SynthesisContext.for_trained(turning)
+    f = ctx.latent.frames
+    P = ctx.body.positions(torch.as_tensor(f.Y)).numpy()
+    moves = np.concatenate(
+        [np.linalg.norm(np.diff(P[a:b], axis=0), axis=-1).max(axis=1) for a, b in pairwise(f.bounds)]
+    )
+    assert ctx.joint_limit == pytest.approx(np.quantile(moves, GATE_QUANTILE))
+    assert joint_move_limit(ctx.body, f.Y, f.bounds, 1.0) == pytest.approx(moves.max())
+    hist = torch.stack([ctx.history(Start("16_16", 0.3))] * 2)
+    start = [ctx.track_index("16_16")] * 2
+    heading = HeadingConfig(inertia=0.0)
+    factor = 0.5
+    gated = Driver(ctx, hist, start_tracks=start, heading=heading, pose_gate=0.0, joint_gate=factor)
+    plain = Driver(ctx, hist, start_tracks=start, heading=heading, pose_gate=0.0, joint_gate=0.0)
+    turn = HeadingCommand(HeadingTarget(SpeedTarget.hold(1.2), turn=90), "turn=90")
+    root = list(ROOT_MOTION)
+    shown = ctx.body.positions(gated.controller.pose)
+    held_any = False
+    for k in range(40):
+        if k == 3:
+            for d in (gated, plain):
+                d.command(0, turn)
+        a, b = gated.step(), plain.step()
+        assert torch.equal(a.latent, b.latent) and torch.equal(a.pose[:, root], b.pose[:, root])
+        joints = ctx.body.positions(a.pose)
+        move = torch.linalg.vector_norm(joints - shown, dim=-1).amax(dim=1)
+        assert bool((move <= factor * ctx.joint_limit * 1.01).all())
+        differs = (a.pose != b.pose).any(dim=1).numpy()
+        assert not (differs & ~gated.gated).any()
+        held_any |= bool(gated.gated.any())
+        shown = joints
+    assert held_any
+    with pytest.raises(MotionManifoldError, match="joint-gate"):
+        SynthesisConfig(joint_gate=-1.0)

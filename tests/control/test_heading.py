@@ -185,8 +185,10 @@ def test_a_followed_turn_turns_with_the_recorded_yaw_of_its_rows(turning: Traine
     # the recorded yaw alone (the recorded pose, data_pose, and inertia are the next tests'; the
     # pose gate, which holds back a fast body, test_gate's)
     alone = HeadingConfig(data_pose=False, inertia=0.0)
-    data = Driver(ctx, hist, start_tracks=start, heading=alone, pose_gate=0.0)
-    decoded = Driver(ctx, hist, start_tracks=start, heading=replace(alone, data_yaw=False), pose_gate=0.0)
+    data = Driver(ctx, hist, start_tracks=start, heading=alone, pose_gate=0.0, joint_gate=0.0)
+    decoded = Driver(
+        ctx, hist, start_tracks=start, heading=replace(alone, data_yaw=False), pose_gate=0.0, joint_gate=0.0
+    )
     for driver in (data, decoded):
         driver.command(0, turn)  # character 1 walks straight on
     for _ in range(6):
@@ -215,10 +217,14 @@ def test_a_followed_turn_takes_the_recorded_pose_of_its_rows(turning: TrainedDyn
     start = [ctx.track_index("16_16")] * 2
     fade = 4  # frames
     cfg = HeadingConfig(pose_fade=fade / ctx.latent.frames.fps, inertia=0.0)  # inertia: the next test
-    # the pose gate (test_gate) off: it would hold back the fade's first steps
-    driver = Driver(ctx, hist, start_tracks=start, heading=cfg, pose_gate=0.0)
-    plain = Driver(ctx, hist, start_tracks=start, heading=replace(cfg, data_pose=False), pose_gate=0.0)
-    decoded_yaw = Driver(ctx, hist, start_tracks=start, heading=replace(cfg, data_yaw=False), pose_gate=0.0)
+    # the gates (test_gate) off: they would hold back the fade's first steps
+    driver = Driver(ctx, hist, start_tracks=start, heading=cfg, pose_gate=0.0, joint_gate=0.0)
+    plain = Driver(
+        ctx, hist, start_tracks=start, heading=replace(cfg, data_pose=False), pose_gate=0.0, joint_gate=0.0
+    )
+    decoded_yaw = Driver(
+        ctx, hist, start_tracks=start, heading=replace(cfg, data_yaw=False), pose_gate=0.0, joint_gate=0.0
+    )
     for d in (driver, plain, decoded_yaw):
         d.command(0, HeadingCommand(HeadingTarget(SpeedTarget.hold(1.2), turn=90), "turn=90"))
     rest = [c for c in range(Y.shape[1]) if c != YAW_RATE]
@@ -260,9 +266,11 @@ def test_entering_a_turn_carries_the_pose_jump_and_lets_it_decay(turning: Traine
     start = [ctx.track_index("16_16")] * 2
     steps = 6
     inertia = HeadingConfig(inertia=steps / ctx.latent.frames.fps)
-    # the pose gate off in both (test_gate): it would bound the entry's jump itself
-    held = Driver(ctx, hist, start_tracks=start, heading=inertia, pose_gate=0.0)
-    plain = Driver(ctx, hist, start_tracks=start, heading=HeadingConfig(inertia=0.0), pose_gate=0.0)
+    # the gates off in both (test_gate): they would bound the entry's jump themselves
+    held = Driver(ctx, hist, start_tracks=start, heading=inertia, pose_gate=0.0, joint_gate=0.0)
+    plain = Driver(
+        ctx, hist, start_tracks=start, heading=HeadingConfig(inertia=0.0), pose_gate=0.0, joint_gate=0.0
+    )
     turn = HeadingCommand(HeadingTarget(SpeedTarget.hold(1.2), turn=90), "turn=90")
     root = list(ROOT_MOTION)
     body = [c for c in range(plain.controller.pose.shape[1]) if c not in root]

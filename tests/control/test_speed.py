@@ -393,8 +393,8 @@ def test_a_warped_character_steps_rate_times_dyns_step_and_its_root_rate_times_i
     the rate see the unwarped speed."""
     ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
     hist = torch.cat([ctx.history(Start("07_04", 0.3))[None]] * 2)
-    # the pose gate off (test_gate): the body's columns are then the decoded pose's to the bit
-    driver = Driver(ctx, hist, speed=SpeedConfig(warp=0.15), pose_gate=0.0)
+    # the gates off (test_gate): the body's columns are then the decoded pose's to the bit
+    driver = Driver(ctx, hist, speed=SpeedConfig(warp=0.15), pose_gate=0.0, joint_gate=0.0)
     monkeypatch.setattr(driver.span, "moved", lambda: np.full(2, 1e3))  # both walk a gait
     seen = _warp_spy(driver, monkeypatch)
     driver.command(0, SpeedCommand(SpeedTarget.hold(ctx.speeds.high), "fast"))

@@ -19,8 +19,9 @@ from ..dynamics.streaming import StreamingDYN
 from ..dynamics.tracking import TrackTable
 from ..dynamics.train import median_step
 from ..errors import MotionManifoldError
+from ..features.body import BodyKinematics
 from ..features.pose import FORWARD, LATERAL, YAW_RATE
-from .gate import group_rate_limits
+from .gate import group_rate_limits, joint_move_limit
 from .phase import GaitPhases
 from .schedule import Start, start_row
 from .speed import SpeedMap
@@ -89,6 +90,19 @@ class SynthesisContext:
         training trials (standardized units): the gate's limits at factor 1."""
         f = self.latent.frames
         return group_rate_limits(f.Y, f.bounds, self.gate_groups)
+
+    @cached_property
+    def body(self) -> BodyKinematics:
+        """The joints' positions of pose rows, relative to the root (the joint gate's measure)."""
+        f = self.latent.frames
+        return BodyKinematics(f.layout, f.skeleton, f.stats, self.device)
+
+    @cached_property
+    def joint_limit(self) -> float:
+        """The training frames' largest joint move a frame at the gate's quantile (m): the joint
+        gate's limit at factor 1."""
+        f = self.latent.frames
+        return joint_move_limit(self.body, f.Y, f.bounds)
 
     @cached_property
     def speeds(self) -> SpeedMap:

@@ -36,7 +36,7 @@ from .cadence import PhaseMeter, StrideRates, cadence_update
 from .confidence import confine, confine_for
 from .context import SynthesisContext
 from .controller import ControlContext, Controller, Frame
-from .gate import PoseGate, gate_for
+from .gate import JointGate, PoseGate, gate_for, joint_gate_for
 from .heading import HeadingConfig, HeadingTarget, steer, wrap, wrapped_degrees
 from .pace import DataPace, pace_factor, predicted_steps
 from .speed import (
@@ -145,6 +145,7 @@ class Driver:
         headings: Sequence[float] | None = None,
         confine: float | None = None,
         pose_gate: float | None = None,
+        joint_gate: float | None = None,
     ) -> None:
         """``history`` (B, n, d): each character's n latest latent states. ``default``: what None
         means, "own" or "hold" (see the module); ``start_tracks`` (B,): the track each character
@@ -156,6 +157,9 @@ class Driver:
         0.45 under the tracking recipe, off under the paper's). ``pose_gate``: each part of the
         shown body moves at most this multiple of the training frames' change from one frame to
         the next (see :mod:`.gate`; 0 is off, None the recipe's default: 1 under the tracking
+        recipe, off under the paper's). ``joint_gate``: no joint of the shown body moves further
+        in a frame, relative to the root, than this multiple of the training frames' largest
+        move (their 99.9th percentile; 0 is off, None the recipe's default: 1 under the tracking
         recipe, off under the paper's)."""
         if not 0.0 <= track_gain <= 1.0:
             raise MotionManifoldError(f"track gain must be in [0, 1], got {track_gain}")
@@ -253,6 +257,16 @@ class Driver:
         self.pose_gate = gate
         self._gate = None if gate == 0 else PoseGate(ctx.gate_groups, gate * ctx.gate_limits, ctx.device)
         self.gated = np.zeros(B, dtype=bool)  # whose shown pose the gate held back at the last step
+        joints = joint_gate_for(joint_gate, ctx.recipe)
+        if not (math.isfinite(joints) and joints >= 0.0):
+            raise MotionManifoldError(f"joint gate must be a number >= 0 (0: off), got {joints}")
+        self.joint_gate = float(joints)
+        self._joint_gate = None
+        if joints > 0:
+            gated = np.ones(ctx.latent.frames.Y.shape[1], dtype=bool)
+            gated[list(ROOT_MOTION)] = False
+            self._joint_gate = JointGate(ctx.body, joints * ctx.joint_limit, gated)
+        self._last_joints: torch.Tensor | None = None  # the joints of _last_pose (the joint gate's)
         self._held: list[Command] = [None] * B  # what None stands for under "hold"
         # the speed of the gait each character last followed (its start trial's, a trial's, a
         # speed command's final one), what SpeedConfig.own_warp keeps under default control; NaN:
@@ -298,6 +312,7 @@ class Driver:
             setattr(out, name, getattr(self, name)[idx].copy())
         out._meter = None if self._meter is None else self._meter.take(idx)
         out._last_pose = self._last_pose[torch.as_tensor(idx, device=self._last_pose.device)].clone()
+        out._last_joints = None  # made again from _last_pose at the next step
         where = {int(b): i for i, b in enumerate(idx)}
         out._points = {where[b]: pk for b, pk in self._points.items() if b in where}
         out.walked, out.net_walked = self.walked.take(idx), self.net_walked.take(idx)
@@ -305,27 +320,23 @@ class Driver:
         out._governor = None if self._governor is None else self._governor.take(idx)
         return out
 
-    def extend(self, other: Driver) -> None:
-        """Append ``other``'s characters (their commands and state) to this batch."""
-        if other.ctx is not self.ctx:
-            raise MotionManifoldError("extend: the drivers control different runs")
-        mine = (
+    def _settings(self) -> tuple[object, ...]:
+        """What two drivers must share for one to extend the other."""
+        return (
             self.speed,
             self.default,
             self.track_gain,
             self.heading_cfg,
             self.confine_limit,
             self.pose_gate,
+            self.joint_gate,
         )
-        theirs = (
-            other.speed,
-            other.default,
-            other.track_gain,
-            other.heading_cfg,
-            other.confine_limit,
-            other.pose_gate,
-        )
-        if theirs != mine:
+
+    def extend(self, other: Driver) -> None:
+        """Append ``other``'s characters (their commands and state) to this batch."""
+        if other.ctx is not self.ctx:
+            raise MotionManifoldError("extend: the drivers control different runs")
+        if other._settings() != self._settings():
             raise MotionManifoldError(
                 "extend: the drivers have different speed, default, track, confine or gate settings"
             )
@@ -343,6 +354,7 @@ class Driver:
             setattr(self, name, np.concatenate([getattr(self, name), getattr(other, name)]))
         self._points.update({B + b: pk for b, pk in other._points.items()})
         self._last_pose = torch.cat([self._last_pose, other._last_pose.to(self._last_pose)])
+        self._last_joints = None
         self.walked.extend(other.walked)
         self.net_walked.extend(other.net_walked)
         self.rate = np.concatenate([self.rate, other.rate])
@@ -615,11 +627,20 @@ class Driver:
             frame = self._turn_yaw(frame, on_turn)
         if self.heading_cfg.inertia > 0:
             frame = self._settle(frame, on_turn, turning_before)
+        self.gated[:] = False
         if self._gate is not None:
             pose, held = self._gate.apply(self._last_pose, frame.pose)
             self.gated[:] = held.cpu().numpy()
             frame = Frame(frame.latent, pose)
-        if self.heading_cfg.inertia > 0 or self._gate is not None:
+        if self._joint_gate is not None:
+            if self._last_joints is None:
+                self._last_joints = self.ctx.body.positions(self._last_pose)
+            pose, held, self._last_joints = self._joint_gate.apply(
+                self._last_pose, self._last_joints, frame.pose
+            )
+            self.gated[:] |= held.cpu().numpy()
+            frame = Frame(frame.latent, pose)
+        if self.heading_cfg.inertia > 0 or self._gate is not None or self._joint_gate is not None:
             self._last_pose = frame.pose.clone()
         self.net_walked.observe(self._forward_speed(frame.pose))
         if (self.rate != 1.0).any():

@@ -20,6 +20,7 @@ would leave those groups ungated.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from itertools import pairwise
 
@@ -28,6 +29,7 @@ import torch
 from numpy.typing import NDArray
 
 from ..errors import MotionManifoldError
+from ..features.body import BodyKinematics
 
 Array = NDArray[np.float64]
 
@@ -41,11 +43,23 @@ TRACKING_GATE = 1.0
 STILL = 1e-9
 
 
+# the joint gate's factor where none is asked for (JointGate): on under the tracking recipe, off
+# under the paper's
+TRACKING_JOINT_GATE = 1.0
+
+
 def gate_for(gate: float | None, recipe: str) -> float:
     """The factor a synthesis runs under: ``gate`` as given, or for None the recipe's default."""
     if gate is not None:
         return gate
     return TRACKING_GATE if recipe == "tracking" else 0.0
+
+
+def joint_gate_for(gate: float | None, recipe: str) -> float:
+    """The joint gate's factor: ``gate`` as given, or for None the recipe's default."""
+    if gate is not None:
+        return gate
+    return TRACKING_JOINT_GATE if recipe == "tracking" else 0.0
 
 
 def group_rate_limits(
@@ -109,3 +123,66 @@ class PoseGate:
         out = new.clone()
         out[:, :D] = moved
         return out, held
+
+
+# the forward kinematics a held-back body takes to find how far it moves towards its new pose:
+# the first share is the limit over the whole move, each next one rescales the last by the limit
+# over the move it gave (the move is nearly linear in the share: the second lands within a
+# fraction of a percent of the limit); one per step is the price of the gate for every character
+JOINT_STEPS = 2
+
+
+def joint_move_limit(
+    body: BodyKinematics, Y: Array, bounds: Sequence[int], quantile: float = GATE_QUANTILE
+) -> float:
+    """The ``quantile`` of the training frames' largest joint move relative to the root (m, the
+    root's heading removed), over consecutive frames within each trial."""
+    if not 0.0 < quantile <= 1.0:
+        raise MotionManifoldError(f"gate quantile must be in (0, 1], got {quantile}")
+    P = body.positions(torch.as_tensor(Y)).numpy()
+    moves = [
+        np.linalg.norm(np.diff(P[a:b], axis=0), axis=-1).max(axis=1) for a, b in pairwise(bounds) if b - a > 1
+    ]
+    if not moves:
+        raise MotionManifoldError("the joint gate needs a trial of at least two frames")
+    return float(np.quantile(np.concatenate(moves), quantile))
+
+
+class JointGate:
+    """A bound on the shown body's largest joint move in one frame (``limit``, metres, relative to
+    the root without its heading): ``apply(shown, shown_joints, new)`` moves a body that would
+    move further only that share of the way (the columns ``gated`` (D,) bool; the others are
+    new's) that brings its largest move to the limit."""
+
+    def __init__(self, body: BodyKinematics, limit: float, gated: NDArray[np.bool_]) -> None:
+        if not (math.isfinite(limit) and limit > 0):
+            raise MotionManifoldError(f"the joint gate's limit must be > 0 m, got {limit}")
+        self.body = body
+        self.limit = float(limit)
+        self._gated = torch.as_tensor(np.asarray(gated, dtype=bool))
+
+    def apply(
+        self, shown: torch.Tensor, shown_joints: torch.Tensor, new: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """-> (the poses to show (B, D), which were held back (B,) bool, their joints (B, J, 3))."""
+        joints = self.body.positions(new)
+        move = torch.linalg.vector_norm(joints - shown_joints, dim=-1).amax(dim=1)
+        held = move > self.limit
+        if not bool(held.any()):
+            return new, held, joints
+        rows = torch.nonzero(held).flatten()
+        gated = self._gated.to(new.device)
+        base = shown[rows].to(torch.float64)
+        step = torch.where(gated, new[rows].to(torch.float64) - base, 0.0)
+        rest = torch.where(gated, 0.0, new[rows].to(torch.float64))
+        share = self.limit / move[rows]
+        for k in range(JOINT_STEPS):
+            cand = torch.where(gated, base + share[:, None] * step, rest)
+            at = self.body.positions(cand)
+            if k + 1 < JOINT_STEPS:
+                got = torch.linalg.vector_norm(at - shown_joints[rows], dim=-1).amax(dim=1)
+                share = (share * self.limit / got.clamp_min(1e-12)).clamp(0.0, 1.0)
+        out, out_joints = new.clone(), joints.clone()
+        out[rows] = cand.to(new.dtype)
+        out_joints[rows] = at  # of the float64 pose: a float32 one's are within 1e-6 m of them
+        return out, held, out_joints

@@ -18,7 +18,7 @@ from ..mocap.bvh import write_bvh
 from ..provenance import provenance
 from .confidence import confine_for
 from .context import SynthesisContext
-from .gate import gate_for
+from .gate import gate_for, joint_gate_for
 from .schedule import ControlSegment, Start, is_file_target
 from .synthesis import Synthesis, SynthesisConfig, synthesize, to_motion
 from .targets import load_file_target
@@ -63,8 +63,9 @@ class SynthesisReport:
     foot_skating_unlocked: float = float("nan")
     confined: int = 0  # frames whose state --confine moved back within its variance limit
     confine: float = 0.0  # the limit it ran under (a fraction of the prior variance; 0: off)
-    gated: int = 0  # frames whose shown pose --pose-gate held back
+    gated: int = 0  # frames whose shown pose --pose-gate or --joint-gate held back
     pose_gate: float = 0.0  # the factor it ran under (0: off)
+    joint_gate: float = 0.0  # the joint gate's factor (0: off)
 
 
 def synthesize_run(opts: SynthesizeOptions) -> SynthesisReport:
@@ -105,6 +106,7 @@ def synthesize_run(opts: SynthesizeOptions) -> SynthesisReport:
         confine=confine_for(opts.synthesis.confine, ctx.recipe),
         gated=0 if result.gated is None else int(result.gated[0].sum()),
         pose_gate=gate_for(opts.synthesis.pose_gate, ctx.recipe),
+        joint_gate=joint_gate_for(opts.synthesis.joint_gate, ctx.recipe),
     )
     commanded = result.speed_command[0] if result.speed_command is not None else np.full(1, np.nan)
     if np.isfinite(commanded[-1]):
@@ -162,6 +164,7 @@ def record(
             "default": opts.synthesis.default,
             "confine": report.confine,
             "pose_gate": report.pose_gate,
+            "joint_gate": report.joint_gate,
             "off_manifold": opts.synthesis.off_manifold,
             "track_gain": opts.synthesis.track_gain,
             # how speed and heading commands were governed (warps, blend, stay, ...): with the

@@ -67,6 +67,11 @@ class SynthesisConfig:
     # one frame to the next (control/gate.py); 0 is off, None the recipe's default (1 under the
     # tracking recipe, off under the paper's). The root's motion is not gated
     pose_gate: float | None = None
+    # beyond the paper: no joint of the shown body moves further in a frame, relative to the
+    # root, than this multiple of the training frames' largest move (their 99.9th percentile;
+    # control/gate.py's JointGate); 0 is off, None the recipe's default (1 under the tracking
+    # recipe, off under the paper's). After the pose gate; the root's motion is not gated
+    joint_gate: float | None = None
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.track_gain <= 1.0:
@@ -81,6 +86,8 @@ class SynthesisConfig:
             raise MotionManifoldError(f"--confine must be in [0, 1] (0: off), got {self.confine}")
         if self.pose_gate is not None and not (math.isfinite(self.pose_gate) and self.pose_gate >= 0):
             raise MotionManifoldError(f"--pose-gate must be a number >= 0 (0: off), got {self.pose_gate}")
+        if self.joint_gate is not None and not (math.isfinite(self.joint_gate) and self.joint_gate >= 0):
+            raise MotionManifoldError(f"--joint-gate must be a number >= 0 (0: off), got {self.joint_gate}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,7 +108,7 @@ class Synthesis:
     speed_command: Array | None = None
     # (B, T) the goal heading of each frame under a heading target (radians, + left), NaN elsewhere
     heading_command: Array | None = None
-    # (B, T) which frames' shown poses the pose gate held back (SynthesisConfig.pose_gate)
+    # (B, T) which frames' shown poses a gate held back (SynthesisConfig.pose_gate, joint_gate)
     gated: NDArray[np.bool_] | None = None
 
     def __len__(self) -> int:
@@ -140,6 +147,7 @@ def synthesize(
         heading=config.heading,
         confine=config.confine,
         pose_gate=config.pose_gate,
+        joint_gate=config.joint_gate,
     )
     # the frames at which each character's command changes, and to what
     changes: dict[int, dict[int, Command]] = {}

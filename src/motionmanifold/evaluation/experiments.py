@@ -44,6 +44,7 @@ class StabilizationConfig:
     speed: SpeedConfig = field(default_factory=SpeedConfig)
     confine: float | None = SynthesisConfig.confine  # beyond the paper (control/confidence.py)
     pose_gate: float | None = SynthesisConfig.pose_gate  # beyond the paper (control/gate.py)
+    joint_gate: float | None = SynthesisConfig.joint_gate  # the same
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,7 @@ class TransitionConfig:
     track_gain: float = SynthesisConfig.track_gain
     confine: float | None = SynthesisConfig.confine  # beyond the paper (control/confidence.py)
     pose_gate: float | None = SynthesisConfig.pose_gate  # beyond the paper (control/gate.py)
+    joint_gate: float | None = SynthesisConfig.joint_gate  # the same
     # beyond the paper, under the tracking recipe: the followed trial's speed kept by the time warp
     # (track_warp), and the target's after it, under default control (own_warp)
     speed: SpeedConfig = field(default_factory=SpeedConfig)
@@ -174,6 +176,7 @@ def stabilization(
             speed=cfg.speed,
             confine=cfg.confine,
             pose_gate=cfg.pose_gate,
+            joint_gate=cfg.joint_gate,
         ),
     )
     n = cfg.frames // cfg.window
@@ -212,6 +215,7 @@ def transition(
         speed=cfg.speed,
         confine=cfg.confine,
         pose_gate=cfg.pose_gate,
+        joint_gate=cfg.joint_gate,
     )
     s = synthesize(ctx, starts, plans, synthesis)
     L = cfg.label_window

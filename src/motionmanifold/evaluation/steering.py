@@ -197,6 +197,7 @@ def _synthesis(
     speed: SpeedConfig | None,
     confine: float | None,
     pose_gate: float | None,
+    joint_gate: float | None = None,
 ) -> SynthesisConfig:
     """The synthesis options the steering measures share (None: the defaults)."""
     return SynthesisConfig(
@@ -206,6 +207,7 @@ def _synthesis(
         speed=speed or SpeedConfig(),
         confine=confine,
         pose_gate=pose_gate,
+        joint_gate=joint_gate,
     )
 
 
@@ -222,13 +224,14 @@ def own_gait(
     speed: SpeedConfig | None = None,
     confine: float | None = None,
     pose_gate: float | None = None,
+    joint_gate: float | None = None,
 ) -> OwnGait:
     """Every trial x ``phases`` random phases, ``frames`` frames under default control."""
     rng = np.random.default_rng(seed)
     names = ctx.latent.frames.names
     starts = [Start(trial=n, phase=float(rng.uniform(0, 0.9))) for n in names for _ in range(phases)]
     initial = np.repeat(np.arange(len(names)), phases)
-    cfg = _synthesis(frames, default, track_gain, speed, confine, pose_gate)
+    cfg = _synthesis(frames, default, track_gain, speed, confine, pose_gate, joint_gate)
     tails: list[GaitSample] = []
     off: list[int] = []
     finite = True
@@ -288,6 +291,7 @@ def held_control(
     speed: SpeedConfig | None = None,
     confine: float | None = None,
     pose_gate: float | None = None,
+    joint_gate: float | None = None,
 ) -> HeldControl:
     """Every ordered pair (p, q), p != q (or ``pairs``), from a random phase of p: default control
     until ``switch``, q for ``hold`` frames, then ``release`` frames of default control."""
@@ -301,7 +305,7 @@ def held_control(
     windows: list[Array] = []
     window = round(ctx.latent.frames.fps)
     confined = 0
-    cfg = _synthesis(frames, default, track_gain, speed, confine, pose_gate)
+    cfg = _synthesis(frames, default, track_gain, speed, confine, pose_gate, joint_gate)
     for lo in range(0, len(todo), batch):
         chunk = todo[lo : lo + batch]
         starts = [Start(trial=names[p], phase=float(rng.uniform(0, 0.9))) for p, _ in chunk]

@@ -309,7 +309,7 @@ def _scheduled(
 class SequencePart:
     """One part of SEQUENCE, from its command to the next: foot skating, mean jerk (m/s^3) and
     the largest frame-to-frame joint move relative to the root (m), and at which frame; the share
-    of its frames whose shown pose the pose gate held back (SynthesisConfig.pose_gate)."""
+    of its frames whose shown pose a gate held back (SynthesisConfig.pose_gate, joint_gate)."""
 
     name: str
     first: int

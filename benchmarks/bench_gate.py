@@ -144,9 +144,7 @@ def main() -> None:
         gate.apply(shown, new)
         times.append(time.perf_counter() - t0)
     print(f"\nthe gate's cost: {min(times) * 1e3:.2f} ms a step for 1,000 characters (half held back)")
-    gated = np.ones(D, dtype=bool)
-    gated[list(ROOT_MOTION)] = False
-    joint = JointGate(ctx.body, ctx.joint_limit, gated)
+    joint = JointGate(ctx.body, ctx.joint_limit, ctx.body_columns)
     shown_joints = ctx.body.positions(shown)
     times = []
     for _ in range(10):

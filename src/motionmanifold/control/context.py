@@ -78,11 +78,18 @@ class SynthesisContext:
         return trial_styles(self.latent.frames)
 
     @cached_property
+    def body_columns(self) -> NDArray[np.bool_]:
+        """(D,) which pose-feature columns are the body's: all but the root's velocities and yaw
+        rate, which move the root (the control's business). What the gates (.gate) and the
+        driver's inertia act on."""
+        out = np.ones(self.latent.frames.layout.dim, dtype=bool)
+        out[[FORWARD, LATERAL, YAW_RATE]] = False
+        return out
+
+    @cached_property
     def gate_groups(self) -> tuple[slice, ...]:
-        """The pose-feature column groups the pose gate bounds (.gate): every group of the layout
-        but the root's velocities and yaw rate, which move the root (the control's business)."""
-        free = {FORWARD, LATERAL, YAW_RATE}
-        return tuple(g for g in self.latent.frames.layout.groups() if not set(range(g.start, g.stop)) & free)
+        """The pose-feature column groups the pose gate bounds: those of the body's columns."""
+        return tuple(g for g in self.latent.frames.layout.groups() if self.body_columns[g].all())
 
     @cached_property
     def gate_limits(self) -> Array:

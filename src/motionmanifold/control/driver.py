@@ -235,9 +235,7 @@ class Driver:
         # (the last pose shown minus the new one, body columns), and the steps since (inf: none)
         self._snap_offset = np.zeros((B, self._data_pose.shape[1]))
         self._snap_age = np.full(B, np.inf)
-        body = np.ones(self._data_pose.shape[1], dtype=bool)
-        body[list(ROOT_MOTION)] = False
-        self._body = torch.as_tensor(body)
+        self._body = torch.as_tensor(ctx.body_columns)
         self._cruise = np.full(B, np.nan)  # a heading command's speed when it commands none
         # the trial a speed-commanded character followed at the last step ("nearest"), -1: none
         self._lead = np.full(B, -1, dtype=np.int64)
@@ -263,9 +261,7 @@ class Driver:
         self.joint_gate = float(joints)
         self._joint_gate = None
         if joints > 0:
-            gated = np.ones(ctx.latent.frames.Y.shape[1], dtype=bool)
-            gated[list(ROOT_MOTION)] = False
-            self._joint_gate = JointGate(ctx.body, joints * ctx.joint_limit, gated)
+            self._joint_gate = JointGate(ctx.body, joints * ctx.joint_limit, ctx.body_columns)
         self._last_joints: torch.Tensor | None = None  # the joints of _last_pose (the joint gate's)
         self._held: list[Command] = [None] * B  # what None stands for under "hold"
         # the speed of the gait each character last followed (its start trial's, a trial's, a

@@ -48,18 +48,33 @@ STILL = 1e-9
 TRACKING_JOINT_GATE = 1.0
 
 
+def _recipe_factor(factor: float | None, recipe: str, tracking: float) -> float:
+    """``factor`` as given, or for None the recipe's default (``tracking``; off under the paper's)."""
+    if factor is not None:
+        return factor
+    return tracking if recipe == "tracking" else 0.0
+
+
 def gate_for(gate: float | None, recipe: str) -> float:
-    """The factor a synthesis runs under: ``gate`` as given, or for None the recipe's default."""
-    if gate is not None:
-        return gate
-    return TRACKING_GATE if recipe == "tracking" else 0.0
+    """The pose gate's factor a synthesis runs under: ``gate``, or for None the recipe's default."""
+    return _recipe_factor(gate, recipe, TRACKING_GATE)
 
 
 def joint_gate_for(gate: float | None, recipe: str) -> float:
     """The joint gate's factor: ``gate`` as given, or for None the recipe's default."""
-    if gate is not None:
-        return gate
-    return TRACKING_JOINT_GATE if recipe == "tracking" else 0.0
+    return _recipe_factor(gate, recipe, TRACKING_JOINT_GATE)
+
+
+def _trial_steps(values: Array, bounds: Sequence[int], quantile: float, gate: str) -> Array:
+    """The change of ``values`` (N, ...) between consecutive rows of each trial (rows
+    ``bounds[k]`` to ``bounds[k + 1]``; a trial's last row is not followed by the next trial's
+    first), all trials' together, after checking the ``quantile`` the limits are taken at."""
+    if not 0.0 < quantile <= 1.0:
+        raise MotionManifoldError(f"gate quantile must be in (0, 1], got {quantile}")
+    steps = [np.diff(values[a:b], axis=0) for a, b in pairwise(bounds) if b - a > 1]
+    if not steps:
+        raise MotionManifoldError(f"the {gate} gate needs a trial of at least two frames")
+    return np.concatenate(steps)
 
 
 def group_rate_limits(
@@ -69,12 +84,7 @@ def group_rate_limits(
     group's columns' change), over consecutive frames within each trial (rows ``bounds[k]`` to
     ``bounds[k + 1]`` of ``Y`` (N, D)); a trial's last frame is not followed by the next trial's
     first. 0 for a group that never changes."""
-    if not 0.0 < quantile <= 1.0:
-        raise MotionManifoldError(f"gate quantile must be in (0, 1], got {quantile}")
-    steps = [np.diff(Y[a:b], axis=0) for a, b in pairwise(bounds) if b - a > 1]
-    if not steps:
-        raise MotionManifoldError("the pose gate needs a trial of at least two frames")
-    dY = np.concatenate(steps)
+    dY = _trial_steps(Y, bounds, quantile, "pose")
     return np.asarray([np.quantile(np.linalg.norm(dY[:, g], axis=1), quantile) for g in groups])
 
 
@@ -137,15 +147,8 @@ def joint_move_limit(
 ) -> float:
     """The ``quantile`` of the training frames' largest joint move relative to the root (m, the
     root's heading removed), over consecutive frames within each trial."""
-    if not 0.0 < quantile <= 1.0:
-        raise MotionManifoldError(f"gate quantile must be in (0, 1], got {quantile}")
-    P = body.positions(torch.as_tensor(Y)).numpy()
-    moves = [
-        np.linalg.norm(np.diff(P[a:b], axis=0), axis=-1).max(axis=1) for a, b in pairwise(bounds) if b - a > 1
-    ]
-    if not moves:
-        raise MotionManifoldError("the joint gate needs a trial of at least two frames")
-    return float(np.quantile(np.concatenate(moves), quantile))
+    steps = _trial_steps(body.positions(torch.as_tensor(Y)).numpy(), bounds, quantile, "joint")
+    return float(np.quantile(np.linalg.norm(steps, axis=-1).max(axis=1), quantile))
 
 
 class JointGate:

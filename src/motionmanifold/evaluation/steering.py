@@ -197,7 +197,7 @@ def _synthesis(
     speed: SpeedConfig | None,
     confine: float | None,
     pose_gate: float | None,
-    joint_gate: float | None = None,
+    joint_gate: float | None,
 ) -> SynthesisConfig:
     """The synthesis options the steering measures share (None: the defaults)."""
     return SynthesisConfig(

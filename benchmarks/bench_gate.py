@@ -2,6 +2,7 @@
 
     python benchmarks/bench_gate.py RUN [--recipe tracking] [--variant full] [--gates 0 1]
         [--joint-gates J ...] [--frames 900] [--switch 300] [--trials 4] [--speeds 1.0 1.8]
+        [--cost-only]
 
 RUN holds a fitted manifold and a trained DYN (any subject). The same syntheses under each gate
 factor (default 0 = off and 1 = the tracking recipe's default), and with ``--joint-gates`` rows
@@ -14,7 +15,10 @@ moves further a frame than J times the training frames' largest move), printed p
 - foot skating and jerk (m/s^3) after the switch, the characters' mean;
 - whether the latent states and the root's motion are those of the gate off (they must be:
   the gate only bounds the body's pose);
-- the gates' own cost per step for 1,000 characters, half of them held back.
+- the gates' own cost per step for 1,000 characters (half of them held back) and for one, the
+  joint gate's numba kernel (what a CPU runs) beside its torch path (what a GPU runs, timed
+  here on the CPU), in one run (``--cost-only``: only these; a driver's whole step with and
+  without them: bench_driver.py).
 Cases: default control from --trials trials spread over the data's speeds (own gait), held
 target control between every ordered pair of them (switch at --switch), and speed steps between
 --speeds from the slowest and the fastest of them. On data with turning trials (subject 16) also
@@ -26,6 +30,7 @@ from __future__ import annotations
 import argparse
 import time
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -83,6 +88,47 @@ def measure(ctx: SynthesisContext, syn: Synthesis, switch: int) -> dict[str, flo
     }
 
 
+def best(fn, repeats: int) -> float:
+    """The fastest of ``repeats`` calls of ``fn`` (s)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def costs(ctx: SynthesisContext) -> None:
+    """The gates' cost per step for 1,000 characters (half of them far beyond every limit) and
+    for one (held back): the pose gate, and the joint gate by its numba kernel (what a CPU runs)
+    against its torch path (what a GPU runs), side by side in this run."""
+    rng = np.random.default_rng(0)
+    D = ctx.latent.frames.Y.shape[1]
+    shown = torch.as_tensor(rng.normal(size=(1000, D)))
+    new = shown + torch.as_tensor(rng.normal(size=(1000, D))) * 0.05
+    new[::2] += 2.0  # half of them far beyond every limit
+    gate = PoseGate(ctx.gate_groups, ctx.gate_limits)
+    joint = JointGate(ctx.body, ctx.joint_limit, ctx.body_columns)
+    shown_joints = ctx.body.positions(shown)
+    joint.apply_kernel(shown[:1], shown_joints[:1], new[:1])  # numba compiles (or loads) it here
+    print("\nthe gates' cost a step, best of 20 (1,000 characters: half held back; 1: held back):")
+    for B in (1000, 1):
+        s, j, n = shown[:B], shown_joints[:B], new[:B]
+        held = int(joint.apply_kernel(s, j, n)[1].sum())
+        pose = best(partial(gate.apply, s, n), 20)
+        kernel = best(partial(joint.apply_kernel, s, j, n), 20)
+        torch_path = best(partial(joint.apply_torch, s, j, n), 20)
+        fk_kernel = best(partial(ctx.body.positions_kernel, n), 20)
+        fk_torch = best(partial(ctx.body.positions_torch, n), 20)
+        print(
+            f"  {B:>5} characters ({held} held back): pose gate {pose * 1e3:.3f} ms; "
+            f"joint gate {kernel * 1e3:.3f} ms "
+            f"(kernel) against {torch_path * 1e3:.3f} ms (torch, its kinematics in torch too: "
+            f"{fk_torch * 1e3:.3f} against {fk_kernel * 1e3:.3f} ms the kernel's), "
+            f"{torch_path / kernel:.1f}x"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run", type=Path)
@@ -94,6 +140,7 @@ def main() -> None:
     ap.add_argument("--switch", type=int, default=300)
     ap.add_argument("--trials", type=int, default=4)
     ap.add_argument("--speeds", type=float, nargs=2, default=[1.0, 1.8])
+    ap.add_argument("--cost-only", action="store_true", help="only the gates' cost a step")
     args = ap.parse_args()
     if args.frames <= args.switch + 1:
         raise SystemExit(f"--frames must exceed --switch + 1, got {args.frames} and {args.switch}")
@@ -105,6 +152,9 @@ def main() -> None:
         f"{real.max():.3f} m, median {np.median(real):.3f} m; the joint gate's limit at 1: "
         f"{ctx.joint_limit:.3f} m (the heading removed)"
     )
+    if args.cost_only:
+        costs(ctx)
+        return
     rows = [(g, 0.0) for g in args.gates] + [(1.0, j) for j in args.joint_gates]
     label = {r: f"gate {r[0]:g}" + (f", joint gate {r[1]:g}" if r[1] else "") for r in rows}
     root = list(ROOT_MOTION)
@@ -132,29 +182,6 @@ def main() -> None:
                 f"{m['move_max']:.3f} m (median of characters {m['move_median']:.3f}); skating "
                 f"{m['skating']:.2f}; jerk {m['jerk']:,.0f}; {took:.0f} s{same}"
             )
-    gate = PoseGate(ctx.gate_groups, ctx.gate_limits)
-    rng = np.random.default_rng(0)
-    D = ctx.latent.frames.Y.shape[1]
-    shown = torch.as_tensor(rng.normal(size=(1000, D)))
-    new = shown + torch.as_tensor(rng.normal(size=(1000, D))) * 0.05
-    new[::2] += 2.0  # half of them far beyond every limit
-    times = []
-    for _ in range(50):
-        t0 = time.perf_counter()
-        gate.apply(shown, new)
-        times.append(time.perf_counter() - t0)
-    print(f"\nthe gate's cost: {min(times) * 1e3:.2f} ms a step for 1,000 characters (half held back)")
-    joint = JointGate(ctx.body, ctx.joint_limit, ctx.body_columns)
-    shown_joints = ctx.body.positions(shown)
-    times = []
-    for _ in range(10):
-        t0 = time.perf_counter()
-        joint.apply(shown, shown_joints, new)
-        times.append(time.perf_counter() - t0)
-    print(
-        f"the joint gate's cost: {min(times) * 1e3:.2f} ms a step for 1,000 characters (half held back; "
-        "best of 10)"
-    )
     if of_kind(ctx.styles, TURN):
         print("\nthe README's sequence: part, skating, jerk, largest joint move m (frame), frames held back")
         for g, j in rows:
@@ -166,6 +193,7 @@ def main() -> None:
                     for p in parts
                 )
             )
+    costs(ctx)
 
 
 if __name__ == "__main__":

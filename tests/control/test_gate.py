@@ -209,3 +209,54 @@ def test_the_joint_gate_bounds_the_largest_joint_move_and_decides_as_without(
     assert held_any
     with pytest.raises(MotionManifoldError, match="joint-gate"):
         SynthesisConfig(joint_gate=-1.0)
+
+
+def test_the_joint_gates_kernel_is_its_torch_arithmetic(
+    turning: TrainedDynamics, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """On a CPU JointGate.apply runs one numba kernel: the same characters held back, the same
+    poses and joints as the torch path to rounding (float64 and float32 poses, a NaN pose, none
+    held back: the new poses themselves); poses with a gradient, or a machine without numba, run
+    torch; mismatched shapes are refused."""
+    import motionmanifold.control.gate as gate_module
+    from motionmanifold.control.gate import JointGate
+
+    ctx = SynthesisContext.for_trained(turning)
+    f = ctx.latent.frames
+    rng = np.random.default_rng(3)
+    shown = torch.as_tensor(f.Y[rng.choice(len(f.Y), 200)])
+    new = shown + torch.as_tensor(rng.normal(scale=0.05, size=shown.shape))
+    new[::2] += torch.as_tensor(rng.normal(scale=1.0, size=new[::2].shape))
+    new[0, 12] = float("nan")  # neither path holds a NaN pose back (its move is NaN)
+    gate = JointGate(ctx.body, ctx.joint_limit, ctx.body_columns)
+    joints = ctx.body.positions(shown)
+    for dtype in (torch.float64, torch.float32):
+        a, b = shown.to(dtype), new.to(dtype)
+        pose, held, at = gate.apply_kernel(a, joints, b)
+        pose_t, held_t, at_t = gate.apply_torch(a, joints, b)
+        assert 20 < int(held.sum()) < 200 and torch.equal(held, held_t) and not held[0]
+        assert pose.dtype == dtype and at.dtype == torch.float64 and held.dtype == torch.bool
+        torch.testing.assert_close(pose[~held], b[~held], rtol=0, atol=0, equal_nan=True)
+        np.testing.assert_allclose(pose.double().numpy(), pose_t.double().numpy(), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(at.numpy(), at_t.numpy(), rtol=0, atol=1e-12)
+    calm = shown + 1e-4
+    pose, held, _ = gate.apply_kernel(shown, joints, calm)
+    assert not held.any() and pose is calm
+
+    def refuse(*_: object) -> None:
+        raise AssertionError("the other path ran")
+
+    with monkeypatch.context() as m:
+        m.setattr(JointGate, "apply_torch", refuse)
+        got, want = gate.apply(shown, joints, new)[0], gate.apply_kernel(shown, joints, new)[0]
+        torch.testing.assert_close(got, want, rtol=0, atol=0, equal_nan=True)
+    with monkeypatch.context() as m:
+        m.setattr(JointGate, "apply_kernel", refuse)
+        gate.apply(shown, joints, new.clone().requires_grad_())
+        m.setattr(gate_module, "HAVE_NUMBA", False)
+        gate.apply(shown, joints, new)
+    with pytest.raises(MotionManifoldError, match="shown"):
+        gate.apply_kernel(shown[:10], joints, new)
+    monkeypatch.setattr(gate_module, "HAVE_NUMBA", False)
+    with pytest.raises(MotionManifoldError, match="numba"):
+        gate.apply_kernel(shown, joints, new)

@@ -29,7 +29,7 @@ import torch
 from numpy.typing import NDArray
 
 from ..errors import MotionManifoldError
-from ..features.body import BodyKinematics
+from ..features.body import HAVE_NUMBA, BodyKinematics
 
 Array = NDArray[np.float64]
 
@@ -163,12 +163,41 @@ class JointGate:
         self.body = body
         self.limit = float(limit)
         self._gated = torch.as_tensor(np.asarray(gated, dtype=bool))
+        self._gated_np = np.asarray(gated, dtype=np.bool_)
 
     def apply(
         self, shown: torch.Tensor, shown_joints: torch.Tensor, new: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """-> (the poses to show (B, D), which were held back (B,) bool, their joints (B, J, 3))."""
-        joints = self.body.positions(new)
+        """-> (the poses to show (B, D), which were held back (B,) bool, their joints (B, J, 3)
+        float64). On a CPU one numba kernel (:meth:`apply_kernel`); on another device, without
+        numba or for poses that carry a gradient, torch (:meth:`apply_torch`): the same
+        arithmetic, equal to rounding (tests/control/test_gate.py)."""
+        if new.device.type == "cpu" and HAVE_NUMBA and not new.requires_grad:
+            return self.apply_kernel(shown, shown_joints, new)
+        return self.apply_torch(shown, shown_joints, new)
+
+    def apply_kernel(
+        self, shown: torch.Tensor, shown_joints: torch.Tensor, new: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`apply` by the kinematics' numba kernel (CPU tensors,
+        :meth:`BodyKinematics.bounded_move_kernel`)."""
+        if not HAVE_NUMBA:
+            raise MotionManifoldError("the joint gate's kernel needs numba, which is not installed")
+        cand, held, joints = self.body.bounded_move_kernel(
+            shown, shown_joints, new, self._gated_np, self.limit, JOINT_STEPS
+        )
+        held_t = torch.from_numpy(held)
+        if not held.any():
+            return new, held_t, torch.from_numpy(joints)
+        out = new.clone()
+        out[held_t] = torch.from_numpy(cand[held]).to(new.dtype)
+        return out, held_t, torch.from_numpy(joints)
+
+    def apply_torch(
+        self, shown: torch.Tensor, shown_joints: torch.Tensor, new: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`apply` in torch (any device)."""
+        joints = self.body.positions_torch(new)
         move = torch.linalg.vector_norm(joints - shown_joints, dim=-1).amax(dim=1)
         held = move > self.limit
         if not bool(held.any()):
@@ -181,7 +210,7 @@ class JointGate:
         share = self.limit / move[rows]
         for k in range(JOINT_STEPS):
             cand = torch.where(gated, base + share[:, None] * step, rest)
-            at = self.body.positions(cand)
+            at = self.body.positions_torch(cand)
             if k + 1 < JOINT_STEPS:
                 got = torch.linalg.vector_norm(at - shown_joints[rows], dim=-1).amax(dim=1)
                 share = (share * self.limit / got.clamp_min(1e-12)).clamp(0.0, 1.0)

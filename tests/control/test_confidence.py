@@ -118,3 +118,32 @@ def test_confine_is_refused_outside_0_1() -> None:
         SynthesisConfig(confine=1.5)
     with pytest.raises(MotionManifoldError, match="--confine"):
         SynthesisConfig(confine=-0.1)
+
+
+def test_the_variance_screen_confines_as_the_exact_variance(ctx: SynthesisContext) -> None:
+    """confine with the decoder's screen (GPDecoder.may_exceed, what the driver passes) moves the
+    same states to the same bits as with the exact variance alone, on states on, near and far
+    from the paths, and takes the exact variance at fewer points."""
+    dec = ctx.latent.decoder
+    assert dec.screens
+    rng = np.random.default_rng(0)
+    X = ctx.X.double()
+    xs = torch.cat(
+        [
+            X[rng.integers(0, len(X), 100)] + torch.as_tensor(rng.normal(scale=s, size=(100, X.shape[1])))
+            for s in (0.01, 0.2, 1.0)
+        ]
+    )
+    calls: list[int] = []
+
+    def counted(x: torch.Tensor) -> torch.Tensor:
+        calls.append(len(x))
+        return dec.decode_variance(x)
+
+    limit = 0.45 * ctx.prior_variance
+    out, moved = confine(counted, xs, X, limit, ctx.kernel_scale)
+    exact_points, calls[:] = sum(calls), []
+    out_s, moved_s = confine(counted, xs, X, limit, ctx.kernel_scale, screen=dec.may_exceed)
+    assert 0 < moved.numel() < len(xs)
+    assert torch.equal(moved, moved_s) and torch.equal(out, out_s)
+    assert sum(calls) < exact_points

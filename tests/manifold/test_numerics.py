@@ -376,3 +376,65 @@ def test_kernel_values_below_the_normal_floats_are_exactly_zero(dtype: torch.dty
     for k in (plain, fused):
         assert bool(((k.double() - ref).abs() <= bound).all())
     torch.testing.assert_close(grad, plain, atol=0.0, rtol=0.0)
+
+
+def _screened_decoder(n: int = 300, log_noise: float = -6.0) -> tuple[GPDecoder, torch.Tensor]:
+    Y = torch.as_tensor(toy(n, 4))
+    X = torch.as_tensor(pca(Y.numpy(), 2)[0])
+    p = RBFParams(
+        torch.tensor(0.0, dtype=D64),
+        torch.tensor([-1.0, -1.0], dtype=D64),
+        torch.tensor(log_noise, dtype=D64),
+    )
+    return GPDecoder.from_training(X, Y, p), X
+
+
+def test_the_variance_bound_is_never_below_the_exact_variance() -> None:
+    """GPDecoder.variance_bound (the posterior given a neighbourhood of SCREEN_POINTS training
+    latents) is an upper bound on decode_variance everywhere: on, near and far from the latents,
+    and tight (to rounding) on them; a sparse decoder has none."""
+    dec, X = _screened_decoder()
+    rng = np.random.default_rng(0)
+    xs = torch.cat(
+        [X[::7]]
+        + [
+            X[rng.integers(0, len(X), 200)] + torch.as_tensor(rng.normal(scale=s, size=(200, 2)))
+            for s in (0.05, 0.3, 1.0, 5.0)
+        ]
+    )
+    exact = dec.decode_variance(xs).double()
+    bound = dec.variance_bound(xs)
+    s2 = float(dec.var_log_variance.exp())
+    assert bool((bound >= exact - 1e-12 * s2).all())
+    assert float((bound - exact)[: len(X[::7])].abs().max()) < 1e-3 * s2  # on the latents: near
+    assert float(bound.max()) <= s2 * (1 + 1e-12) and float(bound.min()) > 0.0
+    sparse = GPDecoder.from_training(X, torch.as_tensor(toy(300, 4)), dec.params, Z=X[::10].clone())
+    with pytest.raises(ValueError, match="sparse"):
+        sparse.variance_bound(xs)
+    assert sparse.may_exceed(xs, 0.5 * s2).all()
+
+
+def test_the_screen_clears_only_points_within_the_limit() -> None:
+    """GPDecoder.may_exceed: at each limit, no point it clears has its exact variance above the
+    limit, and it clears most points on the latents; off (``screen = False``), or for a decoder
+    whose rounding could reach its margin, it clears none."""
+    dec, X = _screened_decoder()
+    assert dec.screens
+    rng = np.random.default_rng(1)
+    xs = torch.cat(
+        [
+            X[rng.integers(0, len(X), 300)] + torch.as_tensor(rng.normal(scale=s, size=(300, 2)))
+            for s in (0.01, 0.2, 0.6)
+        ]
+    )
+    exact = dec.decode_variance(xs).double()
+    s2 = float(dec.var_log_variance.exp())
+    for frac in (0.01, 0.1, 0.45, 0.9):
+        maybe = dec.may_exceed(xs, frac * s2)
+        assert not bool((exact[~maybe] > frac * s2).any())
+        assert bool(maybe[exact > frac * s2].all())
+    assert int((~dec.may_exceed(xs[:300], 0.45 * s2)).sum()) > 250
+    dec.screen = False
+    assert dec.may_exceed(xs, 0.45 * s2).all()
+    tight, _ = _screened_decoder(log_noise=-30.0)  # cond up to 1e15: the margin is not safe
+    assert not tight.screens and tight.may_exceed(xs, 0.45).all()

@@ -35,6 +35,23 @@ def confine_for(confine: float | None, recipe: str) -> float:
     return TRACKING_CONFINE if recipe == "tracking" else 0.0
 
 
+def _exceeds(
+    variance: Callable[[torch.Tensor], torch.Tensor],
+    screen: Callable[[torch.Tensor, float], torch.Tensor] | None,
+    x: torch.Tensor,
+    limit: float,
+) -> torch.Tensor:
+    """(M,) bool: whether the variance at the points ``x`` (M, d) float64 is above ``limit``, the
+    exact variance taken only at those the screen (if any) does not clear."""
+    if screen is None:
+        return variance(x).to(torch.float64) > limit
+    out = screen(x, limit)
+    maybe = torch.nonzero(out).flatten()
+    if maybe.numel():
+        out[maybe] = variance(x[maybe]).to(torch.float64) > limit
+    return out
+
+
 def confine(
     variance: Callable[[torch.Tensor], torch.Tensor],
     x: torch.Tensor,
@@ -42,6 +59,7 @@ def confine(
     limit: float,
     scale: torch.Tensor | None = None,
     bisections: int = BISECTIONS,
+    screen: Callable[[torch.Tensor, float], torch.Tensor] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """States ``x`` (B, d) -> (the states confined, the indices (k,) of those moved).
 
@@ -49,10 +67,13 @@ def confine(
     latents; ``limit``: the largest variance kept; ``scale`` (d,): the kernel's lengthscales, the
     metric of "nearest" (None: Euclidean). A moved state lies on the segment from its anchor to
     where it was, at the last bisection point whose variance is within the limit (the anchor itself
-    if none is: the training latents' variance is the noise's, far below any useful limit)."""
+    if none is: the training latents' variance is the noise's, far below any useful limit).
+    ``screen``: (points (M, d), limit) -> (M,) bool, False only for points whose variance is
+    surely within the limit (GPDecoder.may_exceed): the exact variance is then taken only at the
+    others, with the same decisions (a state on the manifold costs a small bound, not the
+    decoder's N x N triangular solve)."""
     xd = x.to(torch.float64)
-    var = variance(xd).to(torch.float64)
-    bad = torch.nonzero(var > limit).flatten()
+    bad = torch.nonzero(_exceeds(variance, screen, xd, limit)).flatten()
     if bad.numel() == 0:
         return x, bad
     out = xd[bad]
@@ -64,7 +85,7 @@ def confine(
     hi = torch.ones_like(lo)  # beyond it (the state)
     for _ in range(bisections):
         mid = (lo + hi) / 2
-        ok = variance(torch.lerp(anchor, out, mid[:, None])).to(torch.float64) <= limit
+        ok = ~_exceeds(variance, screen, torch.lerp(anchor, out, mid[:, None]), limit)
         lo, hi = torch.where(ok, mid, lo), torch.where(ok, hi, mid)
     confined = x.clone()
     confined[bad] = torch.lerp(anchor, out, lo[:, None]).to(x.dtype)

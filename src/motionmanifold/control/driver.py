@@ -650,8 +650,14 @@ class Driver:
         """The step's new states held within the variance limit (SynthesisConfig.confine): those
         beyond it are moved towards the training latents, their poses decoded again."""
         ctx = self.ctx
+        decoder = ctx.latent.decoder
         x, moved = confine(
-            ctx.latent.decoder.decode_variance, frame.latent, ctx.X, self.confine_limit, ctx.kernel_scale
+            decoder.decode_variance,
+            frame.latent,
+            ctx.X,
+            self.confine_limit,
+            ctx.kernel_scale,
+            screen=getattr(decoder, "may_exceed", None),  # the GP decoder's; PCA's has none
         )
         self.confined[:] = False
         if moved.numel() == 0:

@@ -38,6 +38,8 @@ from .settings import (
     DTYPE,
     NEGATIVE_VARIANCE_TOLERANCE,
     RANK_TOLERANCE,
+    SCREEN_MARGIN,
+    SCREEN_POINTS,
     JitterSettings,
 )
 
@@ -96,6 +98,12 @@ class GPDecoder(nn.Module):
         self._Z_aug: torch.Tensor | None = None
         self._factors: tuple[torch.Tensor, torch.Tensor] | None = None  # see rank_factors
         self._factored = False  # whether _factors was looked for (it may be None: no saving)
+        self._screen: tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor] | None = (
+            None  # _screen_tables
+        )
+        # False: may_exceed clears no point, every one gets the exact variance (the same
+        # decisions, slower; what benchmarks/bench_driver.py measures the screen against)
+        self.screen = True
         self._low: tuple[torch.Tensor, torch.Tensor] | None = None  # _factors over all D columns
 
     @classmethod
@@ -143,7 +151,7 @@ class GPDecoder(nn.Module):
         # device or dtype changes: rebuild the cached matrices, but factor W first: its rank is
         # told by the float64 digits that a cast to float32 loses (rank_factors)
         factors = self.rank_factors()
-        self._W_full = self._bias = self._Z_aug = self._low = None
+        self._W_full = self._bias = self._Z_aug = self._low = self._screen = None
         before = {name: self._buffers[name] for name in _FLOAT64_BUFFERS}
         out: GPDecoder = super()._apply(fn, recurse)  # type: ignore[no-untyped-call]
         self._factors = None if factors is None else (fn(factors[0]), fn(factors[1]))
@@ -158,7 +166,7 @@ class GPDecoder(nn.Module):
         # the buffers are overwritten in place: every matrix cached from them (and W's rank
         # factors, which a move carried over) belongs to the old values
         super()._load_from_state_dict(*args, **kwargs)
-        self._W_full = self._bias = self._Z_aug = self._low = self._factors = None
+        self._W_full = self._bias = self._Z_aug = self._low = self._factors = self._screen = None
         self._factored = False
 
     @property
@@ -304,6 +312,77 @@ class GPDecoder(nn.Module):
         if include_noise:
             var = var + p.noise
         return var.to(self.W.dtype)
+
+    @property
+    def screens(self) -> bool:
+        """Whether :meth:`may_exceed` can settle points without the exact variance: an exact
+        decoder whose rounding is well inside the screen's margin (see settings.SCREEN_MARGIN),
+        with :attr:`screen` on."""
+        if self.is_sparse or not self.screen:
+            return False
+        n, s2, noise = (
+            self.var_Z.shape[0],
+            float(self.var_log_variance.exp()),
+            float(self.var_log_noise.exp()),
+        )
+        return 1e3 * torch.finfo(DTYPE).eps * (1.0 + n * s2 / noise) <= SCREEN_MARGIN
+
+    def _screen_tables(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """What :meth:`variance_bound` reads, made once: the variance kernel's augmented training
+        latents (d + 2, N), each training latent's SCREEN_POINTS nearest ones (N, m) (itself
+        among them), the lower Cholesky factor of A over each such neighbourhood (N, m, m) and
+        whether it factorised (N,)."""
+        if self._screen is None:
+            p = RBFParams(self.var_log_variance, self.var_log_lengthscales, self.var_log_noise)
+            Z = self.var_Z
+            m = min(SCREEN_POINTS, Z.shape[0])
+            with torch.no_grad():
+                aug = augmented_points(Z, p)
+                # neighbours by kernel value, 1,024 rows at a time (no N x N matrix at once)
+                near = torch.cat(
+                    [rbf(Z[i : i + 1024], Z, p).topk(m, dim=1).indices for i in range(0, len(Z), 1024)]
+                )
+                Zs = Z[near]  # (N, m, d)
+                A = rbf(Zs, Zs, p)
+                # A's diagonal as L1 factorised it (signal + noise + whatever jitter the fit added)
+                A.diagonal(dim1=-2, dim2=-1).copy_((self.L1 * self.L1).sum(dim=1)[near])
+                L, info = torch.linalg.cholesky_ex(A)
+            self._screen = (aug, near, L, info == 0)
+        return self._screen
+
+    def variance_bound(self, x: torch.Tensor) -> torch.Tensor:
+        """(M,) float64: an upper bound on the exact decoder's :meth:`decode_variance` at each of
+        the latent points ``x`` (M, d): the GP posterior variance given only the SCREEN_POINTS
+        training latents around the one nearest it (largest kernel value), s^2 - k_S^T A_SS^-1
+        k_S with A = K + sigma^2 I (+ jitter) the matrix L1 factorises, whose quadratic form over
+        a subset never exceeds the whole one's (conditioning on fewer frames never makes the GP
+        surer). The neighbourhoods' factors are made once, so a point costs one (d + 2)-long
+        product per training latent and an m x m triangular solve, not the N x N one. inf where a
+        neighbourhood's factorisation failed. Without autograd."""
+        if self.is_sparse:
+            raise ValueError("variance_bound is of the exact decoder (a sparse one has no subset bound)")
+        aug, near, L, ok = self._screen_tables()
+        p = RBFParams(self.var_log_variance, self.var_log_lengthscales, self.var_log_noise)
+        with torch.no_grad():
+            a = x.reshape(-1, x.shape[-1]).to(DTYPE) / p.lengthscales
+            rows = torch.cat([a, -0.5 * (a * a).sum(-1, keepdim=True), torch.ones_like(a[:, :1])], dim=1)
+            log_k = rows @ aug  # (M, N): log k(x, Z), as kernels.rbf_fused forms it
+            j = log_k.argmax(dim=1)
+            k_S = log_k.gather(1, near[j]).exp()
+            t = torch.linalg.solve_triangular(L[j], k_S[..., None], upper=False)[..., 0]
+            bound = p.variance - (t * t).sum(-1)
+            return torch.where(ok[j], bound, torch.inf)
+
+    def may_exceed(self, x: torch.Tensor, limit: float) -> torch.Tensor:
+        """(M,) bool: whether :meth:`decode_variance` at the points ``x`` (M, d) may be above
+        ``limit``. False only where :meth:`variance_bound` is below the limit by the screen's
+        margin, so a point it clears has its variance within the limit, decided as the exact
+        variance decides it; every point is True for a decoder that does not :attr:`screens`."""
+        flat = x.reshape(-1, x.shape[-1])
+        if not self.screens or flat.shape[0] == 0:
+            return torch.ones(flat.shape[0], dtype=torch.bool, device=x.device)
+        margin = SCREEN_MARGIN * float(self.var_log_variance.exp())
+        return ~(self.variance_bound(flat) <= limit - margin)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.decode_mean(x), self.decode_variance(x)

@@ -21,6 +21,17 @@ DUPLICATE_INDUCING_DISTANCE = 1e-4
 # N * 1e-16 * s^2): it is reported (once) before it is clamped at 0.
 NEGATIVE_VARIANCE_TOLERANCE = 1e-9
 
+# The variance screen (GPDecoder.may_exceed): an upper bound on the exact decoder's variance at a
+# point from its SCREEN_POINTS nearest training latents (the GP posterior given fewer observations
+# is never more confident), which settles "is the variance above a limit?" without the N x N
+# triangular solve wherever the bound is below the limit by SCREEN_MARGIN * s^2 or more. The
+# margin covers the rounding of both computations: each is s^2 - |L^-1 k|^2 with an error of
+# about eps * cond(K + sigma^2 I) * s^2, and cond <= 1 + N s^2 / sigma^2 (Gershgorin); the screen
+# is off (every point gets the exact variance) for a decoder where eps * that bound * 1e3 exceeds
+# the margin. Subject 07's: cond <= 5.5e5, eps * cond = 1.2e-10.
+SCREEN_POINTS = 32
+SCREEN_MARGIN = 1e-6
+
 # Floor on the latent spread V of the temporal prior S / V: below it the latents have collapsed to
 # a point and the ratio (and its gradient S / V^2) would overflow.
 MIN_LATENT_SPREAD = 1e-12

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -98,9 +99,7 @@ class GPDecoder(nn.Module):
         self._Z_aug: torch.Tensor | None = None
         self._factors: tuple[torch.Tensor, torch.Tensor] | None = None  # see rank_factors
         self._factored = False  # whether _factors was looked for (it may be None: no saving)
-        self._screen: tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor] | None = (
-            None  # _screen_tables
-        )
+        self._screen: _ScreenTables | None = None  # see _screen_tables
         # False: may_exceed clears no point, every one gets the exact variance (the same
         # decisions, slower; what benchmarks/bench_driver.py measures the screen against)
         self.screen = True
@@ -318,26 +317,16 @@ class GPDecoder(nn.Module):
         """Whether :meth:`may_exceed` can settle points without the exact variance: an exact
         decoder whose rounding is well inside the screen's margin (see settings.SCREEN_MARGIN),
         with :attr:`screen` on."""
-        if self.is_sparse or not self.screen:
-            return False
-        n, s2, noise = (
-            self.var_Z.shape[0],
-            float(self.var_log_variance.exp()),
-            float(self.var_log_noise.exp()),
-        )
-        return 1e3 * torch.finfo(DTYPE).eps * (1.0 + n * s2 / noise) <= SCREEN_MARGIN
+        return self.screen and not self.is_sparse and self._screen_tables().safe
 
-    def _screen_tables(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """What :meth:`variance_bound` reads, made once: the variance kernel's augmented training
-        latents (d + 2, N), each training latent's SCREEN_POINTS nearest ones (N, m) (itself
-        among them), the lower Cholesky factor of A over each such neighbourhood (N, m, m) and
-        whether it factorised (N,)."""
+    def _screen_tables(self) -> _ScreenTables:
+        """What :meth:`variance_bound` and :meth:`may_exceed` read, made once (see _ScreenTables)."""
         if self._screen is None:
             p = RBFParams(self.var_log_variance, self.var_log_lengthscales, self.var_log_noise)
             Z = self.var_Z
             m = min(SCREEN_POINTS, Z.shape[0])
+            s2, noise = float(p.variance), float(p.noise)
             with torch.no_grad():
-                aug = augmented_points(Z, p)
                 # neighbours by kernel value, 1,024 rows at a time (no N x N matrix at once)
                 near = torch.cat(
                     [rbf(Z[i : i + 1024], Z, p).topk(m, dim=1).indices for i in range(0, len(Z), 1024)]
@@ -347,7 +336,19 @@ class GPDecoder(nn.Module):
                 # A's diagonal as L1 factorised it (signal + noise + whatever jitter the fit added)
                 A.diagonal(dim1=-2, dim2=-1).copy_((self.L1 * self.L1).sum(dim=1)[near])
                 L, info = torch.linalg.cholesky_ex(A)
-            self._screen = (aug, near, L, info == 0)
+                scaled = Z / p.lengthscales
+            self._screen = _ScreenTables(
+                safe=1e3 * torch.finfo(DTYPE).eps * (1.0 + len(Z) * s2 / noise) <= SCREEN_MARGIN,
+                margin=SCREEN_MARGIN * s2,
+                variance=s2,
+                lengthscales=p.lengthscales.detach(),
+                scaled_t=scaled.T.contiguous(),
+                offset=(p.log_variance - 0.5 * (scaled * scaled).sum(dim=1)).detach(),
+                near=near,
+                factors=L,
+                factored=info == 0,
+                all_factored=bool((info == 0).all()),
+            )
         return self._screen
 
     def variance_bound(self, x: torch.Tensor) -> torch.Tensor:
@@ -356,22 +357,22 @@ class GPDecoder(nn.Module):
         training latents around the one nearest it (largest kernel value), s^2 - k_S^T A_SS^-1
         k_S with A = K + sigma^2 I (+ jitter) the matrix L1 factorises, whose quadratic form over
         a subset never exceeds the whole one's (conditioning on fewer frames never makes the GP
-        surer). The neighbourhoods' factors are made once, so a point costs one (d + 2)-long
-        product per training latent and an m x m triangular solve, not the N x N one. inf where a
+        surer). The neighbourhoods' factors are made once, so a point costs a d-long product per
+        training latent and an m x m triangular solve, not the N x N one. inf where a
         neighbourhood's factorisation failed. Without autograd."""
         if self.is_sparse:
             raise ValueError("variance_bound is of the exact decoder (a sparse one has no subset bound)")
-        aug, near, L, ok = self._screen_tables()
-        p = RBFParams(self.var_log_variance, self.var_log_lengthscales, self.var_log_noise)
+        t = self._screen_tables()
         with torch.no_grad():
-            a = x.reshape(-1, x.shape[-1]).to(DTYPE) / p.lengthscales
-            rows = torch.cat([a, -0.5 * (a * a).sum(-1, keepdim=True), torch.ones_like(a[:, :1])], dim=1)
-            log_k = rows @ aug  # (M, N): log k(x, Z), as kernels.rbf_fused forms it
-            j = log_k.argmax(dim=1)
-            k_S = log_k.gather(1, near[j]).exp()
-            t = torch.linalg.solve_triangular(L[j], k_S[..., None], upper=False)[..., 0]
-            bound = p.variance - (t * t).sum(-1)
-            return torch.where(ok[j], bound, torch.inf)
+            a = x.reshape(-1, x.shape[-1]).to(DTYPE) / t.lengthscales
+            # log k(x, Z) less its part that is the same for every training latent, -|x / l|^2 / 2:
+            # enough to find the nearest (as kernels.rbf_fused expands it)
+            part = torch.addmm(t.offset, a, t.scaled_t)  # (M, N)
+            j = part.argmax(dim=1)
+            k_S = (part.gather(1, t.near[j]) - 0.5 * (a * a).sum(-1, keepdim=True)).exp_()
+            u = torch.linalg.solve_triangular(t.factors[j], k_S.unsqueeze(-1), upper=False)
+            bound = t.variance - u.square().sum((-2, -1))
+            return bound if t.all_factored else torch.where(t.factored[j], bound, torch.inf)
 
     def may_exceed(self, x: torch.Tensor, limit: float) -> torch.Tensor:
         """(M,) bool: whether :meth:`decode_variance` at the points ``x`` (M, d) may be above
@@ -381,11 +382,30 @@ class GPDecoder(nn.Module):
         flat = x.reshape(-1, x.shape[-1])
         if not self.screens or flat.shape[0] == 0:
             return torch.ones(flat.shape[0], dtype=torch.bool, device=x.device)
-        margin = SCREEN_MARGIN * float(self.var_log_variance.exp())
-        return ~(self.variance_bound(flat) <= limit - margin)
+        return ~(self.variance_bound(flat) <= limit - self._screen_tables().margin)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.decode_mean(x), self.decode_variance(x)
+
+
+@dataclass(frozen=True)
+class _ScreenTables:
+    """The variance screen's tables (GPDecoder.may_exceed), made once per decoder: whether the
+    decoder's rounding is inside the margin (``safe``), the margin and s^2, the lengthscales,
+    the training latents over them transposed (d, N) and log s^2 - |z / l|^2 / 2 (N,), each
+    training latent's SCREEN_POINTS nearest ones (N, m) (itself among them), the lower Cholesky
+    factor of A over each such neighbourhood (N, m, m), whether each factorised (N,) and all."""
+
+    safe: bool
+    margin: float
+    variance: float
+    lengthscales: torch.Tensor
+    scaled_t: torch.Tensor
+    offset: torch.Tensor
+    near: torch.Tensor
+    factors: torch.Tensor
+    factored: torch.Tensor
+    all_factored: bool
 
 
 class _KernelMean(torch.autograd.Function):

@@ -147,3 +147,21 @@ def test_the_variance_screen_confines_as_the_exact_variance(ctx: SynthesisContex
     assert 0 < moved.numel() < len(xs)
     assert torch.equal(moved, moved_s) and torch.equal(out, out_s)
     assert sum(calls) < exact_points
+
+
+def test_a_nan_variance_on_the_way_back_is_not_taken_for_within_the_limit() -> None:
+    """The bisection keeps a point only where its variance is <= the limit: a NaN variance between
+    the state and its anchor (a broken decode there) counts as beyond it, so the state lands on
+    the anchor's side of it, where the variance meets the limit, not in the NaN."""
+    scale = torch.tensor([1.0, 1.0], dtype=torch.float64)
+    bump = bump_variance(scale)
+
+    def variance(x: torch.Tensor) -> torch.Tensor:
+        v = bump(x)  # type: ignore[operator]
+        r = x[:, 1].abs()
+        return torch.where((r > 2.0) & (r < 4.0), torch.nan, v)
+
+    x = torch.tensor([[0.0, 5.0]], dtype=torch.float64)
+    out, moved = confine(variance, x, ANCHORS, 0.5, scale)
+    assert moved.tolist() == [0]
+    assert float(out[0, 1]) == pytest.approx(np.sqrt(2 * np.log(2)), abs=2e-3)

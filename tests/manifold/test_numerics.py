@@ -438,3 +438,31 @@ def test_the_screen_clears_only_points_within_the_limit() -> None:
     assert dec.may_exceed(xs, 0.45 * s2).all()
     tight, _ = _screened_decoder(log_noise=-30.0)  # cond up to 1e15: the margin is not safe
     assert not tight.screens and tight.may_exceed(xs, 0.45).all()
+
+
+def test_the_screens_margin_and_tables_follow_the_decoder() -> None:
+    """A point whose bound is within the margin of the limit is not cleared, one below it by more
+    is; with jitter in the fit the bound still holds (A's diagonal is L1's); the tables are made
+    again after a state is loaded or the decoder is cast."""
+    dec, X = _screened_decoder()
+    xs = X[:5] + 0.05
+    bound = dec.variance_bound(xs)
+    margin = 1e-6 * float(dec.var_log_variance.exp())
+    for b in range(5):
+        assert bool(dec.may_exceed(xs[b : b + 1], float(bound[b]) + margin / 2)[0])
+        assert not bool(dec.may_exceed(xs[b : b + 1], float(bound[b]) + 2 * margin)[0])
+    Y = torch.as_tensor(toy(300, 4))
+    jittered = GPDecoder.from_training(X, Y, dec.params, fit_jitter=1e-2)
+    assert jittered.jitter > 0
+    rng = np.random.default_rng(4)
+    pts = X[rng.integers(0, len(X), 200)] + torch.as_tensor(rng.normal(scale=0.3, size=(200, 2)))
+    s2 = float(dec.var_log_variance.exp())
+    assert bool((jittered.variance_bound(pts) >= jittered.decode_variance(pts) - 1e-12 * s2).all())
+    other, _ = _screened_decoder(log_noise=-4.0)
+    dec.load_state_dict(other.state_dict())  # the same shapes, another kernel's noise
+    assert bool((dec.variance_bound(pts) >= dec.decode_variance(pts) - 1e-12 * s2).all())
+    torch.testing.assert_close(dec.variance_bound(pts), other.variance_bound(pts), rtol=0, atol=1e-12)
+    single = deepcopy(dec).float()
+    assert single.screens
+    torch.testing.assert_close(single.variance_bound(pts), dec.variance_bound(pts), rtol=0, atol=1e-12)
+    assert not deepcopy(dec).half().screens  # its variance's rounding exceeds the margin

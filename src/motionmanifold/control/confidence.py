@@ -35,20 +35,24 @@ def confine_for(confine: float | None, recipe: str) -> float:
     return TRACKING_CONFINE if recipe == "tracking" else 0.0
 
 
-def _exceeds(
+def _decided(
     variance: Callable[[torch.Tensor], torch.Tensor],
     screen: Callable[[torch.Tensor, float], torch.Tensor] | None,
     x: torch.Tensor,
     limit: float,
+    test: Callable[[torch.Tensor], torch.Tensor],
+    cleared: bool,
 ) -> torch.Tensor:
-    """(M,) bool: whether the variance at the points ``x`` (M, d) float64 is above ``limit``, the
-    exact variance taken only at those the screen (if any) does not clear."""
+    """(M,) bool: ``test`` of the variance at the points ``x`` (M, d) float64, the exact variance
+    taken only at those the screen (if any) does not clear; a cleared point (its variance surely
+    within ``limit``) is ``cleared``. The callers' tests are those of confine before the screen
+    (``var > limit`` for the states, ``var <= limit`` in the bisection; they differ on NaN)."""
     if screen is None:
-        return variance(x).to(torch.float64) > limit
-    out = screen(x, limit)
-    maybe = torch.nonzero(out).flatten()
+        return test(variance(x).to(torch.float64))
+    maybe = torch.nonzero(screen(x, limit)).flatten()
+    out = torch.full((len(x),), cleared, dtype=torch.bool, device=x.device)
     if maybe.numel():
-        out[maybe] = variance(x[maybe]).to(torch.float64) > limit
+        out[maybe] = test(variance(x[maybe]).to(torch.float64))
     return out
 
 
@@ -71,9 +75,12 @@ def confine(
     ``screen``: (points (M, d), limit) -> (M,) bool, False only for points whose variance is
     surely within the limit (GPDecoder.may_exceed): the exact variance is then taken only at the
     others, with the same decisions (a state on the manifold costs a small bound, not the
-    decoder's N x N triangular solve)."""
+    decoder's N x N triangular solve), up to the exact variance's own rounding on fewer rows at
+    once (a triangular solve's bits may depend on its number of right-hand sides: a state within
+    an ulp of the limit could in principle be decided the other way; none was in the tests or
+    the benchmark)."""
     xd = x.to(torch.float64)
-    bad = torch.nonzero(_exceeds(variance, screen, xd, limit)).flatten()
+    bad = torch.nonzero(_decided(variance, screen, xd, limit, lambda v: v > limit, False)).flatten()
     if bad.numel() == 0:
         return x, bad
     out = xd[bad]
@@ -85,7 +92,8 @@ def confine(
     hi = torch.ones_like(lo)  # beyond it (the state)
     for _ in range(bisections):
         mid = (lo + hi) / 2
-        ok = ~_exceeds(variance, screen, torch.lerp(anchor, out, mid[:, None]), limit)
+        at = torch.lerp(anchor, out, mid[:, None])
+        ok = _decided(variance, screen, at, limit, lambda v: v <= limit, True)
         lo, hi = torch.where(ok, mid, lo), torch.where(ok, hi, mid)
     confined = x.clone()
     confined[bad] = torch.lerp(anchor, out, lo[:, None]).to(x.dtype)

@@ -657,7 +657,8 @@ class Driver:
             ctx.X,
             self.confine_limit,
             ctx.kernel_scale,
-            screen=getattr(decoder, "may_exceed", None),  # the GP decoder's; PCA's has none
+            # the exact GP decoder's bound (PCA's decoder has none, a sparse one no subset bound)
+            screen=getattr(decoder, "may_exceed", None) if getattr(decoder, "screens", False) else None,
         )
         self.confined[:] = False
         if moved.numel() == 0:

@@ -100,6 +100,7 @@ class GPDecoder(nn.Module):
         self._factors: tuple[torch.Tensor, torch.Tensor] | None = None  # see rank_factors
         self._factored = False  # whether _factors was looked for (it may be None: no saving)
         self._screen: _ScreenTables | None = None  # see _screen_tables
+        self._screen_safe: bool | None = None  # see _rounding_within_margin
         # False: may_exceed clears no point, every one gets the exact variance (the same
         # decisions, slower; what benchmarks/bench_driver.py measures the screen against)
         self.screen = True
@@ -150,7 +151,7 @@ class GPDecoder(nn.Module):
         # device or dtype changes: rebuild the cached matrices, but factor W first: its rank is
         # told by the float64 digits that a cast to float32 loses (rank_factors)
         factors = self.rank_factors()
-        self._W_full = self._bias = self._Z_aug = self._low = self._screen = None
+        self._W_full = self._bias = self._Z_aug = self._low = self._screen = self._screen_safe = None
         before = {name: self._buffers[name] for name in _FLOAT64_BUFFERS}
         out: GPDecoder = super()._apply(fn, recurse)  # type: ignore[no-untyped-call]
         self._factors = None if factors is None else (fn(factors[0]), fn(factors[1]))
@@ -165,7 +166,9 @@ class GPDecoder(nn.Module):
         # the buffers are overwritten in place: every matrix cached from them (and W's rank
         # factors, which a move carried over) belongs to the old values
         super()._load_from_state_dict(*args, **kwargs)
-        self._W_full = self._bias = self._Z_aug = self._low = self._factors = self._screen = None
+        self._W_full = self._bias = self._Z_aug = self._low = self._factors = self._screen = (
+            self._screen_safe
+        ) = None
         self._factored = False
 
     @property
@@ -317,7 +320,23 @@ class GPDecoder(nn.Module):
         """Whether :meth:`may_exceed` can settle points without the exact variance: an exact
         decoder whose rounding is well inside the screen's margin (see settings.SCREEN_MARGIN),
         with :attr:`screen` on."""
-        return self.screen and not self.is_sparse and self._screen_tables().safe
+        if not self.screen or self.is_sparse:
+            return False
+        if self._screen_safe is None:
+            self._screen_safe = self._rounding_within_margin()
+        return self._screen_safe
+
+    def _rounding_within_margin(self) -> bool:
+        """Whether both variances' rounding is far inside the screen's margin: each is about eps
+        * cond(A) * s^2 with cond(A) <= 1 + N s^2 / sigma^2 (Gershgorin: A's smallest eigenvalue
+        is at least the noise), summed over up to N terms (hence max(1e3, N)); and the variance
+        handed out in the decoder's dtype (W's: float32 rounds it to 6e-8 of itself, within a
+        quarter of the margin; half precision to 5e-4, beyond it)."""
+        n = self.var_Z.shape[0]
+        s2, noise = float(self.var_log_variance.exp()), float(self.var_log_noise.exp())
+        rounding = max(1e3, n) * torch.finfo(DTYPE).eps * (1.0 + n * s2 / noise)
+        # the handed-out variance is within half an ulp of itself (<= s^2): a quarter of the margin
+        return rounding <= SCREEN_MARGIN and torch.finfo(self.W.dtype).eps / 2 <= SCREEN_MARGIN / 4
 
     def _screen_tables(self) -> _ScreenTables:
         """What :meth:`variance_bound` and :meth:`may_exceed` read, made once (see _ScreenTables)."""
@@ -325,7 +344,7 @@ class GPDecoder(nn.Module):
             p = RBFParams(self.var_log_variance, self.var_log_lengthscales, self.var_log_noise)
             Z = self.var_Z
             m = min(SCREEN_POINTS, Z.shape[0])
-            s2, noise = float(p.variance), float(p.noise)
+            s2 = float(p.variance)
             with torch.no_grad():
                 # neighbours by kernel value, 1,024 rows at a time (no N x N matrix at once)
                 near = torch.cat(
@@ -338,7 +357,6 @@ class GPDecoder(nn.Module):
                 L, info = torch.linalg.cholesky_ex(A)
                 scaled = Z / p.lengthscales
             self._screen = _ScreenTables(
-                safe=1e3 * torch.finfo(DTYPE).eps * (1.0 + len(Z) * s2 / noise) <= SCREEN_MARGIN,
                 margin=SCREEN_MARGIN * s2,
                 variance=s2,
                 lengthscales=p.lengthscales.detach(),
@@ -390,13 +408,12 @@ class GPDecoder(nn.Module):
 
 @dataclass(frozen=True)
 class _ScreenTables:
-    """The variance screen's tables (GPDecoder.may_exceed), made once per decoder: whether the
-    decoder's rounding is inside the margin (``safe``), the margin and s^2, the lengthscales,
-    the training latents over them transposed (d, N) and log s^2 - |z / l|^2 / 2 (N,), each
-    training latent's SCREEN_POINTS nearest ones (N, m) (itself among them), the lower Cholesky
-    factor of A over each such neighbourhood (N, m, m), whether each factorised (N,) and all."""
+    """The variance screen's tables (GPDecoder.may_exceed), made once per decoder: the margin and
+    s^2, the lengthscales, the training latents over them transposed (d, N) and log s^2 -
+    |z / l|^2 / 2 (N,), each training latent's SCREEN_POINTS nearest ones (N, m) (itself among
+    them), the lower Cholesky factor of A over each such neighbourhood (N, m, m), whether each
+    factorised (N,) and all."""
 
-    safe: bool
     margin: float
     variance: float
     lengthscales: torch.Tensor

@@ -27,8 +27,9 @@ NEGATIVE_VARIANCE_TOLERANCE = 1e-9
 # triangular solve wherever the bound is below the limit by SCREEN_MARGIN * s^2 or more. The
 # margin covers the rounding of both computations: each is s^2 - |L^-1 k|^2 with an error of
 # about eps * cond(K + sigma^2 I) * s^2, and cond <= 1 + N s^2 / sigma^2 (Gershgorin); the screen
-# is off (every point gets the exact variance) for a decoder where eps * that bound * 1e3 exceeds
-# the margin. Subject 07's: cond <= 5.5e5, eps * cond = 1.2e-10.
+# is off (every point gets the exact variance) for a decoder where eps * that bound * max(1e3, N)
+# exceeds the margin, or whose dtype rounds the variance it hands out coarser than a quarter of it.
+# Subject 07's: cond <= 5.5e5, eps * cond * N = 2.6e-7.
 SCREEN_POINTS = 32
 SCREEN_MARGIN = 1e-6
 

@@ -355,13 +355,14 @@ class GPDecoder(nn.Module):
                 # A's diagonal as L1 factorised it (signal + noise + whatever jitter the fit added)
                 A.diagonal(dim1=-2, dim2=-1).copy_((self.L1 * self.L1).sum(dim=1)[near])
                 L, info = torch.linalg.cholesky_ex(A)
-                scaled = Z / p.lengthscales
+                # kernels.augmented_points' rows: Z / l (d of them), 1, log s^2 - |Z / l|^2 / 2
+                aug = augmented_points(Z, p).detach()
             self._screen = _ScreenTables(
                 margin=SCREEN_MARGIN * s2,
                 variance=s2,
                 lengthscales=p.lengthscales.detach(),
-                scaled_t=scaled.T.contiguous(),
-                offset=(p.log_variance - 0.5 * (scaled * scaled).sum(dim=1)).detach(),
+                scaled_t=aug[: Z.shape[1]].contiguous(),
+                offset=aug[Z.shape[1] + 1].contiguous(),
                 near=near,
                 factors=L,
                 factored=info == 0,

@@ -5,8 +5,9 @@
 For each batch size and command (default control; a held speed), times ``Crowd.step()`` (the API:
 the driver's step, then the root integrated into the world and the frame handed out as arrays)
 against ``Driver.step()`` alone (what the API wraps), in alternating blocks of one run, and prints
-both per step and the API's overhead in percent (the aim: <= 5%). ``--joints`` also reads every
-frame's joint positions (forward kinematics, computed only when read).
+both per step and the API's overhead in percent (the median ratio of the paired blocks; the aim:
+<= 5%), and the API's own work timed alone (the frame made from a driver step's output).
+``--joints`` also reads every frame's joint positions (forward kinematics, computed only when read).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import argparse
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 import motionmanifold as mm
@@ -36,7 +38,7 @@ def main() -> None:
     p.add_argument("--recipe", default="tracking")
     p.add_argument("--batch", type=int, nargs="+", default=[1, 100])
     p.add_argument("--steps", type=int, default=2000)
-    p.add_argument("--blocks", type=int, default=5)
+    p.add_argument("--blocks", type=int, default=20)
     p.add_argument("--joints", action="store_true")
     args = p.parse_args()
     run = mm.load(args.run, recipe=args.recipe)
@@ -64,15 +66,22 @@ def main() -> None:
 
             per_step(api_step, 50)  # warm up both
             per_step(driver.step, 50)
-            api = raw = 0.0
             n = max(1, args.steps // args.blocks)
+            api, raw = [], []
             for _ in range(args.blocks):  # alternate, so that the machine's drift hits both alike
-                api += per_step(api_step, n) / args.blocks
-                raw += per_step(driver.step, n) / args.blocks
+                api.append(per_step(api_step, n))
+                raw.append(per_step(driver.step, n))
+            # the paired blocks' median ratio: one slow block (the machine busy) moves it least
+            ratio = float(np.median(np.array(api) / np.array(raw)))
+            # the API's own work alone (what it adds to the driver's step), on the driver's last output
+            out = driver.step()
+            own = per_step(lambda: crowd._frame(out.latent, out.pose), n)  # noqa: B023
             extra = " (+ joints)" if args.joints else ""
             print(
-                f"B={B:4d} {mode:<8} driver {raw * 1e3:7.3f} ms/step  API{extra} {api * 1e3:7.3f} ms/step  "
-                f"overhead {100 * (api / raw - 1):+5.1f}%"
+                f"B={B:4d} {mode:<8} driver {np.mean(raw) * 1e3:7.3f} ms/step  API{extra} "
+                f"{np.mean(api) * 1e3:7.3f} ms/step  overhead {100 * (ratio - 1):+5.1f}% (median of "
+                f"{args.blocks} paired blocks)  its own work {own * 1e3:.3f} ms "
+                f"({100 * own / np.mean(raw):.1f}%)"
             )
 
 

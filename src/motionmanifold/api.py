@@ -577,7 +577,9 @@ class Crowd:
     def _frame(self, latent_t: torch.Tensor, pose_t: torch.Tensor) -> Frame:
         # the controller makes new tensors every step, so the frame may keep these as they are
         stats = self._run.frames.stats
-        scalars = _numpy(pose_t[:, :ROOT_SCALARS]) * stats.std[:ROOT_SCALARS] + stats.mean[:ROOT_SCALARS]
+        # sliced as an array, not as a tensor (a torch slice costs more than this whole line)
+        pose = pose_t.detach().cpu().numpy()[:, :ROOT_SCALARS]
+        scalars = pose * stats.std[:ROOT_SCALARS] + stats.mean[:ROOT_SCALARS]  # float64
         if self._started:  # frame 0 is the start state: decoding ignores its velocities too
             self._xz, self._heading = advance_root(self._xz, self._heading, scalars, self._fps)
         root = np.empty((len(scalars), 3))

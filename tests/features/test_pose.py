@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from motionmanifold.errors import SkeletonMismatchError
+from motionmanifold.features import pose as pose_module
 from motionmanifold.features.frames import PoseFrames
 from motionmanifold.features.pose import (
     FORWARD,
@@ -17,6 +18,7 @@ from motionmanifold.features.pose import (
     FeatureLayout,
     FeatureStats,
     advance_root,
+    advance_root_numpy,
     decode,
     encode,
 )
@@ -166,9 +168,13 @@ def test_a_group_with_zero_weight_stays_finite() -> None:
     np.testing.assert_allclose(stats.unstandardize(y), feats, atol=1e-12)
 
 
-def test_advance_root_one_frame_at_a_time_is_decodes_integration() -> None:
+@pytest.mark.parametrize("numba", [True, False], ids=["kernel", "numpy"])
+def test_advance_root_one_frame_at_a_time_is_decodes_integration(
+    numba: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """The streaming root (the public API's) sums the same steps as decoding a whole sequence, for
-    several characters turning at different rates."""
+    several characters turning at different rates, by the kernel and by the NumPy path."""
+    monkeypatch.setattr(pose_module, "HAVE_NUMBA", numba and pose_module.HAVE_NUMBA)
     rng = np.random.default_rng(0)
     B, N, fps = 3, 200, 60.0
     f = np.zeros((B, N, 4))
@@ -185,3 +191,21 @@ def test_advance_root_one_frame_at_a_time_is_decodes_integration() -> None:
         )
         assert np.allclose(xz[b], ref_xz[-1], atol=1e-10) and heading[b] == pytest.approx(ref_heading[-1])
     assert np.ptp(heading) > 1.0  # they turned, differently
+
+
+def test_advance_root_kernel_is_the_numpy_path() -> None:
+    """The kernel takes the NumPy path's sums (to rounding of cos and sin), for strided and float32
+    rows and for an empty batch; rows that do not fit are refused, not read out of bounds."""
+    rng = np.random.default_rng(1)
+    for B in (0, 1, 7, 300):
+        xz, heading = rng.standard_normal((B, 2)), rng.standard_normal(B)
+        wide = rng.standard_normal((B, 12))
+        for f in (wide, wide[:, ::2], wide.astype(np.float32)):
+            got, want = advance_root(xz, heading, f, 60.0), advance_root_numpy(xz, heading, f, 60.0)
+            assert got[0].shape == (B, 2) and got[1].shape == (B,)
+            np.testing.assert_allclose(got[0], want[0], rtol=0, atol=1e-14)
+            np.testing.assert_allclose(got[1], want[1], rtol=0, atol=1e-15)
+    with pytest.raises(ValueError, match="do not fit"):
+        advance_root(np.zeros((2, 2)), np.zeros(2), np.zeros((2, 3)), 60.0)
+    with pytest.raises(ValueError, match="do not fit"):
+        advance_root(np.zeros((2, 2)), np.zeros(3), np.zeros((2, 4)), 60.0)

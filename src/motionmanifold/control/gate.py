@@ -29,7 +29,8 @@ import torch
 from numpy.typing import NDArray
 
 from ..errors import MotionManifoldError
-from ..features.body import HAVE_NUMBA, BodyKinematics
+from ..features.body import BodyKinematics
+from ..jit import HAVE_NUMBA
 
 Array = NDArray[np.float64]
 

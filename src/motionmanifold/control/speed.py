@@ -331,8 +331,11 @@ class WalkedSpeed:
 
     def mean(self) -> Array:
         """(B,) m/s; NaN before a character's first frame."""
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(self._count > 0, self._sum / np.maximum(self._count, 1), np.nan)
+        # a division where counted rather than under np.errstate (a context manager costs 10 us, and
+        # the API asks for this every frame)
+        out = np.full(self._sum.shape, np.nan)
+        np.divide(self._sum, self._count, out=out, where=self._count > 0)
+        return out
 
     def full(self) -> NDArray[np.bool_]:
         """(B,) whether each character's window holds ``length`` frames."""

@@ -35,15 +35,8 @@ import numpy as np
 import torch
 
 from ..errors import MotionManifoldError
+from ..jit import HAVE_NUMBA, jit
 from .streaming import StreamingDYN
-
-try:  # numba is a dependency; a broken install falls back to the torch step (Controller says so)
-    import numba
-
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised by monkeypatching in the tests
-    numba = None  # type: ignore[assignment]
-    HAVE_NUMBA = False
 
 SMALL_BATCH = 16  # rows up to which a product is a plain loop rather than a BLAS call
 POSE_CUTOFF = 1e-9  # the largest pose change the decoder's skipped kernel values may make
@@ -60,11 +53,7 @@ _ROUND_BITS = int(np.float64(_ROUND).view(np.int64))
 _EXP_COEFFS = tuple(1.0 / math.factorial(j) for j in range(13, -1, -1))
 
 
-def _jit(fn: Any) -> Any:
-    return numba.njit(cache=True, nogil=True)(fn) if HAVE_NUMBA else fn
-
-
-@_jit
+@jit
 def _exp_inplace(v: np.ndarray) -> None:  # pragma: no cover - compiled
     """exp of a 1-D float64 array in place, for arguments in [-708, 709] (clamped there), within
     one unit in the last place (tests/dynamics/test_fused.py)."""
@@ -87,7 +76,7 @@ def _exp_inplace(v: np.ndarray) -> None:  # pragma: no cover - compiled
         v[i] *= t[i]
 
 
-@_jit
+@jit
 def _accumulate(
     row: np.ndarray, a: np.ndarray, w: np.ndarray, rows: np.ndarray, m: int
 ) -> None:  # pragma: no cover
@@ -108,7 +97,7 @@ def _accumulate(
             row[j] += ai * wi[j]
 
 
-@_jit
+@jit
 def _matmul(a: np.ndarray, w: np.ndarray, out: np.ndarray, small: int) -> None:  # pragma: no cover
     """out = a @ w for a (B, K), w (K, N) C-contiguous; plain loops for B <= small, else BLAS."""
     if a.shape[0] > small:
@@ -120,7 +109,7 @@ def _matmul(a: np.ndarray, w: np.ndarray, out: np.ndarray, small: int) -> None: 
         _accumulate(out[b], a[b], w, rows, w.shape[0])
 
 
-@_jit
+@jit
 def _relu_of_two(  # pragma: no cover - compiled
     a: np.ndarray, wa: np.ndarray, c: np.ndarray, wc: np.ndarray, bias: np.ndarray, small: int
 ) -> np.ndarray:
@@ -136,7 +125,7 @@ def _relu_of_two(  # pragma: no cover - compiled
     return out
 
 
-@_jit
+@jit
 def _gru_cell(  # pragma: no cover - compiled
     inp: np.ndarray,
     h: np.ndarray,
@@ -165,7 +154,7 @@ def _gru_cell(  # pragma: no cover - compiled
     _gates(rz, n_in, hn, h, out)
 
 
-@_jit
+@jit
 def _gates(  # pragma: no cover - compiled
     rz: np.ndarray, n_in: np.ndarray, hn: np.ndarray, h: np.ndarray, out: np.ndarray
 ) -> None:
@@ -190,7 +179,7 @@ def _gates(  # pragma: no cover - compiled
             out[m, j] = c + z * (np.float64(h[m, j]) - c)
 
 
-@_jit
+@jit
 def _advance(  # pragma: no cover - compiled
     x: np.ndarray,
     e: np.ndarray,
@@ -268,7 +257,7 @@ def _advance(  # pragma: no cover - compiled
             x_out[b, j] = x[b, j] + v if delta else v
 
 
-@_jit
+@jit
 def _decode_kernel(  # pragma: no cover - compiled
     x: np.ndarray,
     lengthscales: np.ndarray,
@@ -332,7 +321,7 @@ def _decode_kernel(  # pragma: no cover - compiled
             pose[b, j] = mean[b, j] + bias[j]
 
 
-@_jit
+@jit
 def _decode_linear(  # pragma: no cover - compiled
     x: np.ndarray, loadings: np.ndarray, mean: np.ndarray, small: int, pose: np.ndarray
 ) -> None:
@@ -346,7 +335,7 @@ def _decode_linear(  # pragma: no cover - compiled
             pose[b, j] = out[b, j] + mean[j]
 
 
-@_jit
+@jit
 def _embed(  # pragma: no cover - compiled
     x: np.ndarray,
     pose: np.ndarray,

@@ -20,32 +20,19 @@ both).
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
 
 from ..errors import MotionManifoldError
+from ..jit import HAVE_NUMBA, jit
 from ..mocap.skeleton import Skeleton
 from .pose import JOINTS_START, ROOT_TILT, FeatureLayout, FeatureStats
 
-try:  # numba is a dependency; without it the kinematics run in torch
-    import numba
 
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised by monkeypatching in the tests
-    numba = None  # type: ignore[assignment]
-    HAVE_NUMBA = False
-
-
-def jit(fn: Any) -> Any:
-    """numba's njit as the kinematics' kernels take it (cached on disk, without the GIL); the
-    function itself where numba is missing."""
-    # error_model "numpy": a zero-length 6D half gives NaN joints, as torch does, not an exception
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn) if HAVE_NUMBA else fn
-
-
+# error_model "numpy" in the kernels: a zero-length 6D half gives NaN joints, as torch does, not an
+# exception; without numba the kinematics run in torch
 def sixd_to_matrix(v: torch.Tensor) -> torch.Tensor:
     """(..., 6) -> (..., 3, 3), Gram-Schmidt on the two halves (as mocap.rotations' numpy one)."""
     a, b = v[..., :3], v[..., 3:6]
@@ -56,13 +43,13 @@ def sixd_to_matrix(v: torch.Tensor) -> torch.Tensor:
     return torch.stack([x, y, z], dim=-1)
 
 
-@jit
+@jit(error_model="numpy")
 def _unit(v0: float, v1: float, v2: float) -> tuple[float, float, float]:  # pragma: no cover
     n = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
     return v0 / n, v1 / n, v2 / n
 
 
-@jit
+@jit(error_model="numpy")
 def row_positions(  # pragma: no cover - compiled
     row: np.ndarray,
     mean: np.ndarray,
@@ -122,7 +109,7 @@ def row_positions(  # pragma: no cover - compiled
                 R[j, r, k] = R[p, r, 0] * L[0, k] + R[p, r, 1] * L[1, k] + R[p, r, 2] * L[2, k]
 
 
-@jit
+@jit(error_model="numpy")
 def _positions_kernel(  # pragma: no cover - compiled
     y: np.ndarray,
     mean: np.ndarray,
@@ -139,7 +126,7 @@ def _positions_kernel(  # pragma: no cover - compiled
         row_positions(y[b], mean, std, block, parents, offsets, inner, R, out[b])
 
 
-@jit
+@jit(error_model="numpy")
 def _largest_move(a: np.ndarray, b: np.ndarray) -> float:  # pragma: no cover - compiled
     """The largest of the J distances between the rows of ``a`` and ``b`` (J, 3); NaN where one
     is NaN (as torch's amax)."""
@@ -153,7 +140,7 @@ def _largest_move(a: np.ndarray, b: np.ndarray) -> float:  # pragma: no cover - 
     return out
 
 
-@jit
+@jit(error_model="numpy")
 def _bounded_move_kernel(  # pragma: no cover - compiled
     shown: np.ndarray,
     shown_joints: np.ndarray,

@@ -2,18 +2,22 @@
 product adds to it: the variance bound, the gates, the warps and governors), and what each of
 its costlier parts adds, side by side in one run.
 
-    python benchmarks/bench_driver.py RUN [--recipe tracking] [--batch 1 1000] [--blocks 5]
+    python benchmarks/bench_driver.py RUN [--recipe tracking] [--batch 1 1000] [--blocks 5] [--speed V]
 
 For each batch size, default control from the straight training trials (phase 0.3, the
-characters spread over them), in alternating blocks (the machine's drift hits every row alike;
-the first block warms up, uncounted), ms per step:
+characters spread over them), or with ``--speed`` every character under a held speed command of
+V m/s, in alternating blocks (the machine's drift hits every row alike; the first block warms
+up, uncounted), ms per step:
 - the default driver;
 - "exact variance": the confinement's variance screen off (GPDecoder.screen = False), so every
   state's variance is the decoder's exact one, the N x N triangular solve (the same decisions);
 - "joint gate in torch": the joint gate's torch path instead of its numba kernel (what a GPU
   runs; here on the CPU);
 - "gates off": pose_gate = joint_gate = 0;
-- "confine off": confine = 0 (no variance at all).
+- "confine off": confine = 0 (no variance at all);
+- with ``--speed``, "speed window decoded": the speed blend's nearest-trial window decoded and
+  embedded anew every step (Controller.project, as before the lookup of
+  SynthesisContext.decoded_projections; the same to float32 rounding, so not checked).
 Each row's states and poses after the run are checked against the default's where they must be
 the same (the screen's and the joint gate's kernel: the same decisions).
 """
@@ -22,25 +26,38 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
 
 import motionmanifold.control.gate as gate_module
 from motionmanifold.control.context import SynthesisContext
-from motionmanifold.control.driver import Driver
+from motionmanifold.control.driver import Driver, SpeedCommand
 from motionmanifold.control.schedule import Start
+from motionmanifold.control.speed import SpeedTarget
 from motionmanifold.control.styles import STRAIGHT, of_kind
 from motionmanifold.dynamics.run import load_trained
 from motionmanifold.features.body import HAVE_NUMBA
 
-# name -> (driver options, variance screen on, joint gate's kernel on, same states as the default)
-ROWS: dict[str, tuple[dict[str, float], bool, bool, bool]] = {
-    "default": ({}, True, True, True),
-    "exact variance": ({}, False, True, True),
-    "joint gate in torch": ({}, True, False, True),
-    "gates off": ({"pose_gate": 0.0, "joint_gate": 0.0}, True, True, False),
-    "confine off": ({"confine": 0.0}, True, True, False),
+
+@dataclass(frozen=True)
+class Row:
+    options: dict[str, float] = field(default_factory=dict)  # the driver's
+    screen: bool = True  # the variance screen on
+    kernel: bool = True  # the joint gate's kernel on
+    same: bool = True  # the same states as the default's
+    lookup: bool = True  # the speed window's projections looked up
+    speed_only: bool = False  # a row only under --speed
+
+
+ROWS: dict[str, Row] = {
+    "default": Row(),
+    "exact variance": Row(screen=False),
+    "joint gate in torch": Row(kernel=False),
+    "gates off": Row({"pose_gate": 0.0, "joint_gate": 0.0}, same=False),
+    "confine off": Row({"confine": 0.0}, same=False),
+    "speed window decoded": Row(lookup=False, same=False, speed_only=True),
 }
 
 
@@ -51,6 +68,7 @@ def main() -> None:
     ap.add_argument("--variant", default="full")
     ap.add_argument("--batch", type=int, nargs="+", default=[1, 1000])
     ap.add_argument("--blocks", type=int, default=5)
+    ap.add_argument("--speed", type=float, default=None, help="a held speed command (m/s) for all")
     args = ap.parse_args()
     ctx = SynthesisContext.for_trained(load_trained(args.run, args.variant, recipe=args.recipe))
     decoder = ctx.latent.decoder
@@ -64,32 +82,42 @@ def main() -> None:
         steps = max(2, round(400 / B**0.5))  # about 400 steps a block for one character, 13 for 1,000
         tracks = [straight[b % len(straight)] for b in range(B)]
         history = torch.stack([ctx.history(Start(ctx.track_names[t], 0.3)) for t in tracks])
-        drivers = {
-            name: Driver(ctx, history, start_tracks=tracks, **opts) for name, (opts, *_) in ROWS.items()
-        }
-        took = dict.fromkeys(ROWS, 0.0)
+        rows = {k: r for k, r in ROWS.items() if args.speed is not None or not r.speed_only}
+        drivers = {name: Driver(ctx, history, start_tracks=tracks, **r.options) for name, r in rows.items()}
+        if args.speed is not None:
+            for d in drivers.values():
+                for b in range(B):
+                    d.command(b, SpeedCommand(SpeedTarget.hold(args.speed), "speed"))
+        took = dict.fromkeys(rows, 0.0)
         last = {}
         try:
             for block in range(args.blocks + 1):
-                for name, (_, screen, kernel, _) in ROWS.items():
+                for name, r in rows.items():
                     if hasattr(decoder, "screen"):
-                        decoder.screen = screen
-                    gate_module.HAVE_NUMBA = kernel and HAVE_NUMBA
+                        decoder.screen = r.screen
+                    gate_module.HAVE_NUMBA = r.kernel and HAVE_NUMBA
+                    if not r.lookup:  # the window decoded anew, as before the lookup
+                        project = drivers[name].controller.project
+                        ctx.decoded_projections = lambda rows, p=project: p(ctx.track_X[rows])  # type: ignore[method-assign]
                     t0 = time.perf_counter()
                     for _ in range(steps):
                         last[name] = drivers[name].step()
                     if block:
                         took[name] += (time.perf_counter() - t0) / (steps * args.blocks)
+                    if not r.lookup:
+                        del ctx.decoded_projections
         finally:
             gate_module.HAVE_NUMBA = HAVE_NUMBA
             if hasattr(decoder, "screen"):
                 decoder.screen = True
+            ctx.__dict__.pop("decoded_projections", None)
         base = last["default"]
-        print(f"\n{B} characters ({steps} steps a block, {args.blocks} blocks):")
-        for name, (_, _, _, same) in ROWS.items():
+        command = "default control" if args.speed is None else f"a held speed of {args.speed} m/s"
+        print(f"\n{B} characters, {command} ({steps} steps a block, {args.blocks} blocks):")
+        for name, r in rows.items():
             t = took[name]
             check = ""
-            if same and name != "default":
+            if r.same and name != "default":
                 f = last[name]
                 kept = torch.equal(f.latent, base.latent) and torch.allclose(
                     f.pose, base.pose, rtol=0, atol=1e-9

@@ -21,6 +21,7 @@ from motionmanifold.control.speed import (
     warp_rate,
 )
 from motionmanifold.control.synthesis import SynthesisConfig, synthesize
+from motionmanifold.control.targets import FileTarget
 from motionmanifold.dynamics.run import TrainedDynamics
 from motionmanifold.errors import MotionManifoldError
 
@@ -165,10 +166,12 @@ def test_speed_control_states_blend_the_bracketing_trials_windows(
     driver = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], speed=speed)
     driver.command(0, SpeedCommand(SpeedTarget.hold(command), "speed"))
     seen: list[torch.Tensor] = []
+    projected: list[torch.Tensor] = []
     original = driver.controller.step
 
     def step(target=None, mask=None, pull=None):  # type: ignore[no-untyped-def]
         seen.append(target.states.clone())
+        projected.append(target.projected.clone())
         return original(target, mask, pull)
 
     driver.controller.step = step  # type: ignore[method-assign]
@@ -182,8 +185,35 @@ def test_speed_control_states_blend_the_bracketing_trials_windows(
         a, b = (ctx.track_X[ctx.tracks.history[r]] for r in rows)
         assert torch.allclose(seen[-1][0], torch.lerp(a, b, weight), atol=1e-5)
         assert not torch.allclose(a, b)  # the two windows differ: the blend is not vacuous
+        # the window's projections are the network's of these states, whether decoded anew (a
+        # blend) or looked up (one trial's rows: SynthesisContext.decoded_projections)
+        assert torch.allclose(projected[-1], driver.controller.project(seen[-1]), rtol=0, atol=1e-5)
     assert driver.blend_speed[0] == pytest.approx(command)
     assert np.isfinite(driver.walked_speed()).all()
+
+
+def test_decoded_projections_are_the_networks_of_the_track_rows_and_follow_added_targets(
+    trained: TrainedDynamics,
+) -> None:
+    """The table speed control looks a nearest-trial window up in: each track row's projections
+    with its pose decoded from its latent (not the data's pose), made once, extended when a
+    target file adds rows."""
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    rows = ctx.tracks.history[torch.arange(0, len(ctx.track_X), 97)]
+    got = ctx.decoded_projections(rows)
+    assert got.shape == (*rows.shape, *ctx.projected.shape[1:])
+    torch.testing.assert_close(got, ctx.net.embed_window(ctx.track_X[rows]), rtol=0, atol=1e-5)
+    made = ctx._decoded_projections
+    assert made is not None and len(made) == len(ctx.track_X)
+    assert ctx.decoded_projections(rows[:1]) is not None and ctx._decoded_projections is made  # once
+    n = len(ctx.track_X)
+    latents = ctx.track_X[:40].double().numpy() + 0.01
+    ctx.add_target(FileTarget("added", latents, np.linspace(0, 2, 40) % 1, 20.0, 1.2, None))
+    new = torch.arange(n, n + 40)
+    torch.testing.assert_close(
+        ctx.decoded_projections(new), ctx.net.embed_window(ctx.track_X[new]), rtol=0, atol=1e-5
+    )
+    assert ctx._decoded_projections is not None and len(ctx._decoded_projections) == n + 40
 
 
 def test_stay_keeps_the_trial_followed_while_the_blend_speed_is_within_its_reach(

@@ -71,6 +71,7 @@ class SynthesisContext:
         self.track_speeds: list[float] = [float(v) for v in latent.frames.speeds]  # m/s, as track_names
         self.track_X = self.X
         self.tracks = TrackTable.build(latent.frames.bounds, self.n, self.device)
+        self._decoded_projections: torch.Tensor | None = None  # see decoded_projections
 
     @cached_property
     def styles(self) -> tuple[TrialStyle, ...]:
@@ -140,6 +141,22 @@ class SynthesisContext:
         row_headings[r]`` (what HeadingConfig.data_yaw makes a followed turn turn)."""
         f = self.latent.frames
         return trial_headings(f.stats.unstandardize(f.Y)[:, YAW_RATE] / f.fps, f.bounds)
+
+    def decoded_projections(self, rows: torch.Tensor) -> torch.Tensor:
+        """Psi input projections (..., 2, 4H') of control-track rows (...,) with each row's pose
+        decoded from its latent: what the network makes of a control window of those latent states
+        (StreamingDYN.embed_window), unlike :attr:`projected`, which embeds the data's own poses.
+        Made once for every track row and looked up: speed control's nearest-trial window is
+        rows of one trial, and decoding it anew cost one character 0.6 ms a step."""
+        table = self._decoded_projections
+        made = 0 if table is None else len(table)
+        if made < len(self.track_X):  # the first call, or target files added since
+            with torch.inference_mode():
+                more = self.net.embed_window(self.track_X[made:])
+            table = more if table is None else torch.cat([table, more])
+            self._decoded_projections = table
+        assert table is not None
+        return table[rows]
 
     def track_index(self, name: str) -> int:
         if name not in self.track_names:

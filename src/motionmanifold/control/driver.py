@@ -1098,6 +1098,10 @@ class Driver:
             if self.speed.blend == "projections":
                 pw = weight[..., None].to(ctx.projected.dtype)
                 projected = torch.lerp(ctx.projected[hist[0]], ctx.projected[hist[1]], pw)
+            elif self.speed.blend == "nearest":
+                # the weights are 0 or 1, so the states are one trial's rows (lerp gives them
+                # exactly): their projections are looked up rather than decoded again
+                projected = ctx.decoded_projections(torch.where(weight[:, :, 0] >= 0.5, hist[1], hist[0]))
             else:
                 projected = self.controller.project(states)
             goal = torch.lerp(nxt[0], nxt[1], weight[:, :, 0])

@@ -165,3 +165,43 @@ def test_a_nan_variance_on_the_way_back_is_not_taken_for_within_the_limit() -> N
     out, moved = confine(variance, x, ANCHORS, 0.5, scale)
     assert moved.tolist() == [0]
     assert float(out[0, 1]) == pytest.approx(np.sqrt(2 * np.log(2)), abs=2e-3)
+
+
+@pytest.mark.parametrize("levels", [2, 3, 4, 5, 12])
+def test_several_halvings_per_variance_call_confine_as_one_per_call(
+    ctx: SynthesisContext, levels: int
+) -> None:
+    """confine(levels=k) decides the points the bisection visits, k halvings per variance call:
+    the same states to the bit as one halving per call (the bisection as written first), with and
+    without the screen, in ceil(12 / k) calls after the states' own instead of 12."""
+    dec = ctx.latent.decoder
+    rng = np.random.default_rng(1)
+    X = ctx.X.double()
+    xs = torch.cat(
+        [
+            X[rng.integers(0, len(X), 60)] + torch.as_tensor(rng.normal(scale=s, size=(60, X.shape[1])))
+            for s in (0.2, 1.0, 3.0)
+        ]
+    )
+    limit = 0.45 * ctx.prior_variance
+    calls: list[int] = []
+
+    def counted(x: torch.Tensor) -> torch.Tensor:
+        calls.append(len(x))
+        return dec.decode_variance(x)
+
+    for screen in (None, dec.may_exceed):
+        ref, moved = confine(dec.decode_variance, xs, X, limit, ctx.kernel_scale, screen=screen, levels=1)
+        calls.clear()
+        out, moved_k = confine(counted, xs, X, limit, ctx.kernel_scale, screen=screen, levels=levels)
+        assert 10 < moved.numel() < len(xs)
+        assert torch.equal(moved, moved_k) and torch.equal(out, ref)
+        assert len(calls) <= 1 + -(-12 // levels)
+    # and on the toy bump, where the answer is known: the radius where the variance meets 0.5
+    scale = torch.tensor([1.0, 1.0], dtype=torch.float64)
+    x = torch.tensor([[0.0, 3.0], [5.5, 0.0]], dtype=torch.float64)
+    out, _ = confine(bump_variance(scale), x, ANCHORS, 0.5, scale, levels=levels)  # type: ignore[arg-type]
+    r = np.sqrt(2 * np.log(2))
+    np.testing.assert_allclose(out.numpy(), [[0.0, r], [4.0 + r, 0.0]], rtol=0, atol=2e-3)
+    with pytest.raises(ValueError, match="levels"):
+        confine(bump_variance(scale), x, ANCHORS, 0.5, scale, levels=0)  # type: ignore[arg-type]

@@ -18,6 +18,13 @@ from collections.abc import Callable
 import torch
 
 BISECTIONS = 12  # the segment is halved this often: the state lands within 1/4096 of it from the limit
+# the bisection's halvings decided per variance call: the 2^LEVELS - 1 points the next LEVELS
+# halvings can visit, in one call. The exact variance's triangular solve reads the whole N x N
+# Cholesky factor each call, so more points a call cost less than as many calls, though not
+# nothing (subject 07: 1.7 ms for one point, 2.8 for 3, 5.5 for 7, 7.5 for 15): confining one
+# state took 23.5 ms at 1 level, 18.2 at 2, 16.6 at 3, 19.9 at 4; ten at once 76 / 58 / 52 / 56 ms
+# (benchmarks/bench_confine.py, one run)
+LEVELS = 3
 
 # the limit (a fraction of the prior variance) where none is asked for: on under the tracking
 # recipe, off under the paper's, whose Algorithm 1 stays as published. Below the off-manifold
@@ -64,6 +71,7 @@ def confine(
     scale: torch.Tensor | None = None,
     bisections: int = BISECTIONS,
     screen: Callable[[torch.Tensor, float], torch.Tensor] | None = None,
+    levels: int = LEVELS,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """States ``x`` (B, d) -> (the states confined, the indices (k,) of those moved).
 
@@ -78,7 +86,13 @@ def confine(
     decoder's N x N triangular solve), up to the exact variance's own rounding on fewer rows at
     once (a triangular solve's bits may depend on its number of right-hand sides: a state within
     an ulp of the limit could in principle be decided the other way; none was in the tests or
-    the benchmark)."""
+    the benchmark).
+
+    ``levels``: the bisection's halvings decided per variance call. The call takes every point the
+    next ``levels`` halvings could visit (2^levels - 1 per state, dyadic fractions of the segment,
+    computed as the bisection computes them), and the halvings then follow their path through
+    those decisions: the same points decided, so the same states as one halving per call
+    (``levels=1``), up to the exact variance's rounding on more rows at once (tested)."""
     xd = x.to(torch.float64)
     bad = torch.nonzero(_decided(variance, screen, xd, limit, lambda v: v > limit, False)).flatten()
     if bad.numel() == 0:
@@ -90,11 +104,28 @@ def confine(
     anchor = A[nearest]
     lo = torch.zeros(len(bad), dtype=torch.float64, device=xd.device)  # within the limit (the anchor)
     hi = torch.ones_like(lo)  # beyond it (the state)
-    for _ in range(bisections):
-        mid = (lo + hi) / 2
-        at = torch.lerp(anchor, out, mid[:, None])
-        ok = _decided(variance, screen, at, limit, lambda v: v <= limit, True)
-        lo, hi = torch.where(ok, mid, lo), torch.where(ok, hi, mid)
+    if levels < 1:
+        raise ValueError(f"confine: levels must be >= 1, got {levels}")
+    rows = torch.arange(len(bad), device=xd.device)
+    done = 0
+    while done < bisections:
+        k = min(levels, bisections - done)
+        # the grid j / 2^k of [lo, hi], j = 1 .. 2^k - 1: dyadic fractions of at most 12 bits, exact
+        # in float64, so each point is the bisection's own midpoint to the bit
+        frac = torch.arange(1, 2**k, dtype=torch.float64, device=xd.device) / 2**k
+        grid = lo[:, None] + (hi - lo)[:, None] * frac  # (S, 2^k - 1)
+        at = torch.lerp(anchor[:, None, :], out[:, None, :], grid[..., None])
+        ok = _decided(variance, screen, at.reshape(-1, at.shape[-1]), limit, lambda v: v <= limit, True)
+        ok = ok.reshape(grid.shape)
+        a = torch.zeros(len(bad), dtype=torch.long, device=xd.device)  # the interval in grid steps
+        b = torch.full_like(a, 2**k)
+        for _ in range(k):  # the bisection's k halvings, each reading its midpoint's decision
+            m = (a + b) // 2
+            inside = ok[rows, m - 1]
+            a, b = torch.where(inside, m, a), torch.where(inside, b, m)
+        width = hi - lo
+        lo, hi = lo + width * a / 2**k, lo + width * b / 2**k
+        done += k
     confined = x.clone()
     confined[bad] = torch.lerp(anchor, out, lo[:, None]).to(x.dtype)
     return confined, bad

@@ -50,7 +50,9 @@ def main() -> None:
     for S in args.states:
         took = dict.fromkeys(args.levels, 0.0)
         result: dict[int, torch.Tensor] = {}
-        batches = [beyond[(i * S) % (len(beyond) - S) :][:S] for i in range(args.calls)]
+        if len(beyond) < S:
+            raise SystemExit(f"bench_confine: only {len(beyond)} states beyond the limit, fewer than {S}")
+        batches = [beyond[(i * S) % (len(beyond) - S + 1) :][:S] for i in range(args.calls)]
         with torch.inference_mode():
             for block in range(args.blocks + 1):  # the first block warms up, uncounted
                 for k in args.levels:

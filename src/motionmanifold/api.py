@@ -184,11 +184,19 @@ class Run:
         return bool(of_kind(self.ctx.styles, (STOP,)))
 
     def warm_up(self, precision: str = "float64") -> None:
-        """Step one character once, so that the fused step's kernels are compiled before a
-        real-time loop needs them (numba compiles them once per machine, ~20 s, and caches them
-        on disk; a later process loads them in under a second). The live server calls this
+        """Step one character, once under default control and once under a speed command, so
+        that the fused step's kernels are compiled before a real-time loop needs them (numba
+        compiles them once per machine, ~20 s, and caches them on disk; a later process loads
+        them in under a second) and the speed blend's table is made. The live server calls this
         before it serves."""
-        self.controller([f"{self.trials[0]}@0"], precision=precision).step()
+        crowd = self.controller([f"{self.trials[0]}@0"], precision=precision)
+        crowd.step()
+        # the speed blend's table of window projections (SynthesisContext.decoded_projections),
+        # made on the first speed command otherwise
+        low, high = self.speed_range
+        if high > low:
+            crowd.set_speed(round((low + high) / 2, 2))
+            crowd.step()
 
     def controller(
         self,
@@ -577,8 +585,10 @@ class Crowd:
     def _frame(self, latent_t: torch.Tensor, pose_t: torch.Tensor) -> Frame:
         # the controller makes new tensors every step, so the frame may keep these as they are
         stats = self._run.frames.stats
-        # sliced as an array, not as a tensor (a torch slice costs more than this whole line)
-        pose = pose_t.detach().cpu().numpy()[:, :ROOT_SCALARS]
+        # on a CPU sliced as an array, not as a tensor (a torch slice costs more than this line);
+        # elsewhere the root's columns alone are copied to the host
+        t = pose_t.detach()
+        pose = (t if t.device.type == "cpu" else t[:, :ROOT_SCALARS].cpu()).numpy()[:, :ROOT_SCALARS]
         scalars = pose * stats.std[:ROOT_SCALARS] + stats.mean[:ROOT_SCALARS]  # float64
         if self._started:  # frame 0 is the start state: decoding ignores its velocities too
             self._xz, self._heading = advance_root(self._xz, self._heading, scalars, self._fps)

@@ -203,9 +203,11 @@ def test_decoded_projections_are_the_networks_of_the_track_rows_and_follow_added
     got = ctx.decoded_projections(rows)
     assert got.shape == (*rows.shape, *ctx.projected.shape[1:])
     torch.testing.assert_close(got, ctx.net.embed_window(ctx.track_X[rows]), rtol=0, atol=1e-5)
-    made = ctx._decoded_projections
-    assert made is not None and len(made) == len(ctx.track_X)
-    assert ctx.decoded_projections(rows[:1]) is not None and ctx._decoded_projections is made  # once
+    made = ctx._decoded_projections["float64"]
+    assert len(made) == len(ctx.track_X)
+    assert (
+        ctx.decoded_projections(rows[:1]) is not None and ctx._decoded_projections["float64"] is made
+    )  # once
     n = len(ctx.track_X)
     latents = ctx.track_X[:40].double().numpy() + 0.01
     ctx.add_target(FileTarget("added", latents, np.linspace(0, 2, 40) % 1, 20.0, 1.2, None))
@@ -213,7 +215,38 @@ def test_decoded_projections_are_the_networks_of_the_track_rows_and_follow_added
     torch.testing.assert_close(
         ctx.decoded_projections(new), ctx.net.embed_window(ctx.track_X[new]), rtol=0, atol=1e-5
     )
-    assert ctx._decoded_projections is not None and len(ctx._decoded_projections) == n + 40
+    assert len(ctx._decoded_projections["float64"]) == n + 40
+
+
+def test_the_looked_up_window_is_the_controllers_own_decoders_at_float32_too(
+    trained: TrainedDynamics,
+) -> None:
+    """A float32 controller decodes with a float32 copy of the GP (poses within ~0.002 of
+    float64's): the nearest-trial window it is given is that copy's projections, not float64's."""
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    driver = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], precision="float32")
+    driver.command(
+        0, SpeedCommand(SpeedTarget.hold(ctx.speeds.low + 0.3 * (ctx.speeds.high - ctx.speeds.low)), "speed")
+    )
+    seen: list[tuple[torch.Tensor, torch.Tensor]] = []
+    original = driver.controller.step
+
+    def step(target=None, mask=None, pull=None):  # type: ignore[no-untyped-def]
+        seen.append((target.states.clone(), target.projected.clone()))
+        return original(target, mask, pull)
+
+    driver.controller.step = step  # type: ignore[method-assign]
+    for _ in range(3):
+        driver.step()
+    own = driver.controller.net  # the controller's network, with its float32 decoder, in torch
+    for states, projected in seen:
+        torch.testing.assert_close(projected, own.embed_window(states), rtol=0, atol=5e-7)
+    assert set(ctx._decoded_projections) == {"float32"}
+    # the float32 table is that decoder's, and float64's differs by more than the tolerance
+    rows = torch.arange(len(ctx.track_X))
+    f32, f64 = ctx.decoded_projections(rows, "float32"), ctx.decoded_projections(rows, "float64")
+    torch.testing.assert_close(f32, own.embed_window(ctx.track_X), rtol=0, atol=5e-7)
+    assert float((f32 - f64).abs().max()) > 2e-6
 
 
 def test_stay_keeps_the_trial_followed_while_the_blend_speed_is_within_its_reach(

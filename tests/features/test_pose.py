@@ -193,6 +193,7 @@ def test_advance_root_one_frame_at_a_time_is_decodes_integration(
     assert np.ptp(heading) > 1.0  # they turned, differently
 
 
+@pytest.mark.skipif(not pose_module.HAVE_NUMBA, reason="numba is not installed: no kernel to compare")
 def test_advance_root_kernel_is_the_numpy_path() -> None:
     """The kernel takes the NumPy path's sums (to rounding of cos and sin), for strided and float32
     rows and for an empty batch; rows that do not fit are refused, not read out of bounds."""

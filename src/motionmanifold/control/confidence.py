@@ -92,7 +92,10 @@ def confine(
     next ``levels`` halvings could visit (2^levels - 1 per state, dyadic fractions of the segment,
     computed as the bisection computes them), and the halvings then follow their path through
     those decisions: the same points decided, so the same states as one halving per call
-    (``levels=1``), up to the exact variance's rounding on more rows at once (tested)."""
+    (``levels=1``), up to the exact variance's rounding on more rows at once (the same in every
+    test and benchmark run so far)."""
+    if levels < 1:
+        raise ValueError(f"confine: levels must be >= 1, got {levels}")
     xd = x.to(torch.float64)
     bad = torch.nonzero(_decided(variance, screen, xd, limit, lambda v: v > limit, False)).flatten()
     if bad.numel() == 0:
@@ -104,8 +107,6 @@ def confine(
     anchor = A[nearest]
     lo = torch.zeros(len(bad), dtype=torch.float64, device=xd.device)  # within the limit (the anchor)
     hi = torch.ones_like(lo)  # beyond it (the state)
-    if levels < 1:
-        raise ValueError(f"confine: levels must be >= 1, got {levels}")
     rows = torch.arange(len(bad), device=xd.device)
     done = 0
     while done < bisections:

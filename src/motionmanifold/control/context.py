@@ -12,7 +12,7 @@ import torch
 from numpy.typing import NDArray
 
 from ..dynamics.data import FrameTables, history_index
-from ..dynamics.latent import LatentSpace
+from ..dynamics.latent import LatentSpace, decoder_in
 from ..dynamics.network import DYN
 from ..dynamics.run import TrainedDynamics
 from ..dynamics.streaming import StreamingDYN
@@ -71,7 +71,7 @@ class SynthesisContext:
         self.track_speeds: list[float] = [float(v) for v in latent.frames.speeds]  # m/s, as track_names
         self.track_X = self.X
         self.tracks = TrackTable.build(latent.frames.bounds, self.n, self.device)
-        self._decoded_projections: torch.Tensor | None = None  # see decoded_projections
+        self._decoded_projections: dict[str, torch.Tensor] = {}  # by precision: see decoded_projections
 
     @cached_property
     def styles(self) -> tuple[TrialStyle, ...]:
@@ -142,19 +142,26 @@ class SynthesisContext:
         f = self.latent.frames
         return trial_headings(f.stats.unstandardize(f.Y)[:, YAW_RATE] / f.fps, f.bounds)
 
-    def decoded_projections(self, rows: torch.Tensor) -> torch.Tensor:
+    def decoded_projections(self, rows: torch.Tensor, precision: str = "float64") -> torch.Tensor:
         """Psi input projections (..., 2, 4H') of control-track rows (...,) with each row's pose
-        decoded from its latent: what the network makes of a control window of those latent states
-        (StreamingDYN.embed_window), unlike :attr:`projected`, which embeds the data's own poses.
-        Made once for every track row and looked up: speed control's nearest-trial window is
-        rows of one trial, and decoding it anew cost one character 0.6 ms a step."""
-        table = self._decoded_projections
+        decoded from its latent by the decoder at ``precision`` (a controller's: see
+        dynamics.latent.decoder_in): what that controller's network makes of a control window of
+        those latent states (StreamingDYN.embed_window), unlike :attr:`projected`, which embeds the
+        data's own poses. Made once per precision for every track row and looked up: speed
+        control's nearest-trial window is rows of one trial, and decoding it anew cost one
+        character 0.6 ms a step."""
+        table = self._decoded_projections.get(precision)
         made = 0 if table is None else len(table)
         if made < len(self.track_X):  # the first call, or target files added since
+            net = (
+                self.net
+                if precision == "float64"
+                else StreamingDYN(self.model, decoder_in(self.latent.decoder, precision))
+            )
             with torch.inference_mode():
-                more = self.net.embed_window(self.track_X[made:])
+                more = net.embed_window(self.track_X[made:])
             table = more if table is None else torch.cat([table, more])
-            self._decoded_projections = table
+            self._decoded_projections[precision] = table
         assert table is not None
         return table[rows]
 

@@ -126,6 +126,11 @@ class Controller:
                     log.info("controller: stepping with torch (%s)", e)
 
     @property
+    def precision(self) -> str:
+        """The decoder's: "float64" or "float32" (a float32 copy of it)."""
+        return self._source[2]
+
+    @property
     def backend(self) -> str:
         """What the next step runs: "fused" or "torch"."""
         return "fused" if self._fused is not None and self.batch <= self._fused_batch else "torch"

@@ -1101,7 +1101,8 @@ class Driver:
             elif self.speed.blend == "nearest":
                 # the weights are 0 or 1, so the states are one trial's rows (lerp gives them
                 # exactly): their projections are looked up rather than decoded again
-                projected = ctx.decoded_projections(torch.where(weight[:, :, 0] >= 0.5, hist[1], hist[0]))
+                lead_rows = torch.where(weight[:, :, 0] >= 0.5, hist[1], hist[0])
+                projected = ctx.decoded_projections(lead_rows, self.controller.precision)
             else:
                 projected = self.controller.project(states)
             goal = torch.lerp(nxt[0], nxt[1], weight[:, :, 0])

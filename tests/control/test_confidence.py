@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from motionmanifold.control import confidence
 from motionmanifold.control.confidence import confine
 from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.controller import Controller
@@ -167,13 +168,16 @@ def test_a_nan_variance_on_the_way_back_is_not_taken_for_within_the_limit() -> N
     assert float(out[0, 1]) == pytest.approx(np.sqrt(2 * np.log(2)), abs=2e-3)
 
 
+@pytest.mark.parametrize("cap", [confidence.POINTS_PER_CALL, 10**9], ids=["capped", "uncapped"])
 @pytest.mark.parametrize("levels", [2, 3, 4, 5, 12])
 def test_several_halvings_per_variance_call_confine_as_one_per_call(
-    ctx: SynthesisContext, levels: int
+    ctx: SynthesisContext, levels: int, cap: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """confine(levels=k) decides the points the bisection visits, k halvings per variance call:
-    the same states to the bit as one halving per call (the bisection as written first), with and
-    without the screen, in ceil(12 / k) calls after the states' own instead of 12."""
+    """confine(levels=k) decides the points the bisection visits, up to k halvings per variance
+    call (fewer where a call would take more than POINTS_PER_CALL points): the same states to the
+    bit as one halving per call (the bisection as written first), with and without the screen, in
+    ceil(12 / k') calls after the states' own instead of 12."""
+    monkeypatch.setattr(confidence, "POINTS_PER_CALL", cap)
     dec = ctx.latent.decoder
     rng = np.random.default_rng(1)
     X = ctx.X.double()
@@ -196,7 +200,10 @@ def test_several_halvings_per_variance_call_confine_as_one_per_call(
         out, moved_k = confine(counted, xs, X, limit, ctx.kernel_scale, screen=screen, levels=levels)
         assert 10 < moved.numel() < len(xs)
         assert torch.equal(moved, moved_k) and torch.equal(out, ref)
-        assert len(calls) <= 1 + -(-12 // levels)
+        fits = [j for j in range(1, levels + 1) if (2**j - 1) * moved.numel() <= cap]
+        per_round = max(fits or [1])
+        assert len(calls) <= 1 + -(-12 // per_round)
+        assert max(calls[1:], default=0) <= max(cap, 2 * moved.numel())  # no call beyond the cap
     # and on the toy bump, where the answer is known: the radius where the variance meets 0.5
     scale = torch.tensor([1.0, 1.0], dtype=torch.float64)
     x = torch.tensor([[0.0, 3.0], [5.5, 0.0]], dtype=torch.float64)

@@ -23,8 +23,12 @@ BISECTIONS = 12  # the segment is halved this often: the state lands within 1/40
 # Cholesky factor each call, so more points a call cost less than as many calls, though not
 # nothing (subject 07: 1.7 ms for one point, 2.8 for 3, 5.5 for 7, 7.5 for 15): confining one
 # state took 23.5 ms at 1 level, 18.2 at 2, 16.6 at 3, 19.9 at 4; ten at once 76 / 58 / 52 / 56 ms
-# (benchmarks/bench_confine.py, one run)
+# (benchmarks/bench_confine.py, one run). With many states at once the solve is no longer bound by
+# reading the factor, and more points cost in proportion: 100 states took 318 ms at 1 level and
+# 405 at 3, 500 states 830 and 1,899; 40 states 210 / 163 / 179 at 1 / 2 / 3. So each call takes
+# at most POINTS_PER_CALL points, with fewer levels where the states are many (1 beyond 53)
 LEVELS = 3
+POINTS_PER_CALL = 160
 
 # the limit (a fraction of the prior variance) where none is asked for: on under the tracking
 # recipe, off under the paper's, whose Algorithm 1 stays as published. Below the off-manifold
@@ -88,7 +92,8 @@ def confine(
     an ulp of the limit could in principle be decided the other way; none was in the tests or
     the benchmark).
 
-    ``levels``: the bisection's halvings decided per variance call. The call takes every point the
+    ``levels``: the most halvings decided per variance call (fewer where the states are so many
+    that a call would take more than POINTS_PER_CALL points). The call takes every point the
     next ``levels`` halvings could visit (2^levels - 1 per state, dyadic fractions of the segment,
     computed as the bisection computes them), and the halvings then follow their path through
     those decisions: the same points decided, so the same states as one halving per call
@@ -108,9 +113,10 @@ def confine(
     lo = torch.zeros(len(bad), dtype=torch.float64, device=xd.device)  # within the limit (the anchor)
     hi = torch.ones_like(lo)  # beyond it (the state)
     rows = torch.arange(len(bad), device=xd.device)
+    per_round = max([j for j in range(1, levels + 1) if (2**j - 1) * len(bad) <= POINTS_PER_CALL] or [1])
     done = 0
     while done < bisections:
-        k = min(levels, bisections - done)
+        k = min(per_round, bisections - done)
         # the grid j / 2^k of [lo, hi], j = 1 .. 2^k - 1: dyadic fractions of at most 12 bits, exact
         # in float64, so each point is the bisection's own midpoint to the bit
         frac = torch.arange(1, 2**k, dtype=torch.float64, device=xd.device) / 2**k

@@ -6,8 +6,8 @@ hold, and do walk <-> run speed changes work?
         [--enter S]
         [--figures DIR]
         [--skip-held] [--decoded-yaw] [--gp-pose] [--pose-fade S] [--inertia S] [--no-gap]
-        [--top-pull P] [--cadence G]
-        [--blend states|nearest] [--confine F] [--pose-gate F] [--joint-gate F]
+        [--top-pull P] [--cadence G] [--reset-beyond F]
+        [--blend nearest|states|projections] [--confine F] [--pose-gate F] [--joint-gate F]
 
 RUN holds a fitted manifold of subject 16 (or any data with turning trials) and a trained DYN.
 Printed (aims of the issue "Beyond straight walking" in brackets):
@@ -100,13 +100,16 @@ def main() -> None:
         "--no-gap",
         action="store_true",
         help="SpeedConfig(gap=False): across a gap between trials, the blend speed's nearer trial "
-        "(the old default)",
+        "(under nearest; the two trials' blend under the others; the old default)",
     )
     ap.add_argument("--top-pull", type=float, default=SpeedConfig.top_pull)
     ap.add_argument("--warp", type=float, default=SpeedConfig.warp, help="SpeedConfig.warp")
     ap.add_argument("--track-warp", type=float, default=SpeedConfig.track_warp, help="SpeedConfig.track_warp")
     ap.add_argument("--cadence", type=float, default=SpeedConfig.cadence, help="SpeedConfig.cadence")
     ap.add_argument("--blend", default=SpeedConfig.blend, choices=list(BLENDS), help="SpeedConfig.blend")
+    ap.add_argument(
+        "--reset-beyond", type=float, default=SpeedConfig.reset_beyond, help="SpeedConfig.reset_beyond"
+    )
     ap.add_argument(
         "--confine",
         type=float,
@@ -152,6 +155,7 @@ def main() -> None:
             cadence=args.cadence,
             blend=args.blend,
             gap=not args.no_gap,
+            reset_beyond=args.reset_beyond,
         ),
         confine=args.confine,
         pose_gate=args.pose_gate,

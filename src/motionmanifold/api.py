@@ -191,8 +191,8 @@ class Run:
         before it serves."""
         crowd = self.controller([f"{self.trials[0]}@0"], precision=precision)
         crowd.step()
-        # the speed blend's table of window projections (SynthesisContext.decoded_projections),
-        # made on the first speed command otherwise
+        # under blend "nearest", the speed blend's table of window projections
+        # (SynthesisContext.decoded_projections), made on the first speed command otherwise
         low, high = self.speed_range
         if high > low:
             crowd.set_speed(round((low + high) / 2, 2))

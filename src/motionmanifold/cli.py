@@ -461,9 +461,10 @@ def synthesize(
     blend: Annotated[
         str,
         typer.Option(
-            help="Beyond the paper: how a speed between two trials' becomes control states: states (the "
-            "mean of the two trials' windows) or nearest (the window of the trial nearer in speed; the "
-            "warp covers the rest).",
+            help="Beyond the paper: how a speed between two trials' becomes control states: projections "
+            "(the mean of the two trials' windows' Psi input projections), states (the mean of the windows' "
+            "states, embedded again) or nearest (the window of the trial nearer in speed; the warp covers "
+            "the rest).",
         ),
     ] = SpeedConfig.blend,
     stay: Annotated[

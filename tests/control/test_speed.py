@@ -11,6 +11,7 @@ from motionmanifold.control.context import SynthesisContext
 from motionmanifold.control.driver import ROOT_MOTION, Driver, SpeedCommand, TrackCommand
 from motionmanifold.control.schedule import ControlSegment, Start, parse_control
 from motionmanifold.control.speed import (
+    BLENDS,
     LatentSpan,
     SpeedConfig,
     SpeedGovernor,
@@ -88,13 +89,20 @@ def test_across_a_wide_gap_the_command_chooses_the_trial_not_the_blend_speed(
     slow, fast = t[0], t[-1]
     ctx.__dict__["speeds"] = SpeedMap.of([1.0, 2.0], [slow, fast])  # one wide gap
     start = ctx.history(Start("07_04", 0.3))[None]
-    for gap, lead in ((True, fast), (False, slow)):
-        driver = Driver(ctx, start, speed=SpeedConfig(feedback=False, gap=gap))
-        driver.command(0, SpeedCommand(SpeedTarget.hold(1.8), "speed=1.8"))  # nearer 2.0 (x 1.11 < 1.8)
-        driver.governor.offset[0] = -0.6  # a blend speed of 1.2, nearer 1.0
-        driver.step()
-        assert int(driver._lead[0]) == lead
-        assert driver.governor.offset[0] == pytest.approx(0.0 if gap else -0.6)
+    x = start[:, -1]  # the character's state
+    fast_rows = ctx.tracks.align(x, torch.tensor([fast]), ctx.track_X)
+    fast_states = ctx.track_X[ctx.tracks.history[fast_rows]]  # its window on the faster trial
+    for blend in BLENDS:
+        for gap, lead in ((True, fast), (False, slow)):
+            speed = SpeedConfig(feedback=False, gap=gap, blend=blend)
+            driver = Driver(ctx, start, speed=speed)
+            driver.command(0, SpeedCommand(SpeedTarget.hold(1.8), "speed=1.8"))  # nearer 2.0 (x 1.11 < 1.8)
+            driver.governor.offset[0] = -0.6  # a blend speed of 1.2, nearer 1.0 (weight 0.2 on 2.0)
+            controls, *_ = driver._speed_states(x, np.array([0]), np.array([True]))
+            assert int(driver._lead[0]) == lead, blend
+            assert driver.governor.offset[0] == pytest.approx(0.0 if gap else -0.6)
+            # across the gap, under every blend, the control states are the nearer trial's rows alone
+            assert torch.equal(controls.states, fast_states) == gap, blend
 
 
 def test_walked_speed_is_the_mean_of_the_trailing_window() -> None:
@@ -144,6 +152,8 @@ def test_the_top_pull_works_only_at_the_top_of_the_range_in_proportion_to_the_sh
         SpeedConfig(top_pull=1.5)
     with pytest.raises(MotionManifoldError, match="states, projections, nearest, got 'mean'"):
         SpeedConfig(blend="mean")
+    with pytest.raises(MotionManifoldError, match=r"reset_beyond must be >= 0, got -0\.1"):
+        SpeedConfig(reset_beyond=-0.1)
 
 
 @pytest.mark.parametrize(
@@ -162,7 +172,9 @@ def test_speed_control_states_blend_the_bracketing_trials_windows(
     ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
     lo, hi = ctx.speeds.low, ctx.speeds.high
     command = lo + at * (hi - lo)
-    speed = SpeedConfig(feedback=False, align=align, blend=blend)
+    # the fixture's two trials are further apart than the warp bridges: gap=False, or every
+    # blend would be the nearer trial alone (SpeedConfig.gap has its own test)
+    speed = SpeedConfig(feedback=False, align=align, blend=blend, gap=False)
     driver = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], speed=speed)
     driver.command(0, SpeedCommand(SpeedTarget.hold(command), "speed"))
     seen: list[torch.Tensor] = []
@@ -224,7 +236,8 @@ def test_the_looked_up_window_is_the_controllers_own_decoders_at_float32_too(
     """A float32 controller decodes with a float32 copy of the GP (poses within ~0.002 of
     float64's): the nearest-trial window it is given is that copy's projections, not float64's."""
     ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
-    driver = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], precision="float32")
+    start = ctx.history(Start("07_04", 0.3))[None]
+    driver = Driver(ctx, start, precision="float32", speed=SpeedConfig(blend="nearest"))
     driver.command(
         0, SpeedCommand(SpeedTarget.hold(ctx.speeds.low + 0.3 * (ctx.speeds.high - ctx.speeds.low)), "speed")
     )
@@ -262,7 +275,7 @@ def test_stay_keeps_the_trial_followed_while_the_blend_speed_is_within_its_reach
         SpeedConfig(stay=0.5)
     for reach, then in ((0.0, t[1]), (stay, t[0])):
         # (the fixture's two trials are further apart than the warp bridges: gap has its own test)
-        driver = Driver(ctx, start, speed=SpeedConfig(feedback=False, stay=reach, gap=False))
+        driver = Driver(ctx, start, speed=SpeedConfig(feedback=False, stay=reach, gap=False, blend="nearest"))
         seen: list[torch.Tensor] = []
         original = driver.controller.step
 
@@ -311,7 +324,7 @@ def test_synthesis_under_speed_commands_labels_holds_and_refuses(trained: Traine
     assert np.isfinite(out.poses).all()
 
 
-def test_a_ramp_given_again_starts_again_and_the_governor_resets_only_from_other_control(
+def test_a_ramp_given_again_starts_again_and_the_governor_resets_from_other_control_or_gait(
     trained: TrainedDynamics,
 ) -> None:
     ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
@@ -332,8 +345,21 @@ def test_a_ramp_given_again_starts_again_and_the_governor_resets_only_from_other
         driver.step()
     offset = float(driver.governor.offset[0])
     assert offset != 0.0
-    driver.command(0, SpeedCommand(SpeedTarget.hold(b), "b"))  # speed to speed: the integral carries on
+    near = round(a * 1.1, 3)  # speed to a speed within SpeedConfig.reset_beyond: the integral carries on
+    driver.command(0, SpeedCommand(SpeedTarget.hold(near), "near"))
     assert driver.governor.offset[0] == offset
+    driver.command(0, SpeedCommand(SpeedTarget.hold(b), "b"))  # a change of gait: it restarts
+    assert b > 1.15 * near and driver.governor.offset[0] == 0.0
+    driver.step()
+    # reset_beyond=0: speed to speed always carries the integral on
+    keep = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], speed=SpeedConfig(gap=False, reset_beyond=0))
+    keep.command(0, SpeedCommand(SpeedTarget.hold(a), "a"))
+    for _ in range(30):
+        keep.step()
+    assert keep.governor.offset[0] != 0.0
+    kept = float(keep.governor.offset[0])
+    keep.command(0, SpeedCommand(SpeedTarget.hold(b), "b"))
+    assert keep.governor.offset[0] == kept
     driver.command(0, TrackCommand(0, "07_04"))
     driver.step()
     assert np.isnan(driver.blend_speed[0])  # not under a speed command any more

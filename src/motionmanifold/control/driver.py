@@ -420,6 +420,11 @@ class Driver:
         ):
             self.governor.reset(np.asarray([b]))
             self._lead[b] = -1
+        elif speed is not None and self.speed.reset_beyond > 0:
+            # a change of gait: the integral the last speed needed is not the new one's
+            before = self.commanded_speed(b)
+            if np.isfinite(before) and abs(speed.start - before) > self.speed.reset_beyond * before:
+                self.governor.reset(np.asarray([b]))
         if isinstance(cmd, HeadingCommand):
             if speed is None:  # the speed walked now, within the range speed control can hold
                 walked = float(self.walked.mean()[b])
@@ -1065,17 +1070,18 @@ class Driver:
             w = np.where(w >= 0.5, 1.0, 0.0)
             if self.speed.stay > 0:
                 slow, fast, w = self._stay(chars, blend, slow, fast, w)
-            if self.speed.gap and self.speed.warp > 0:
-                # across a gap the warp cannot bridge, the command's nearer trial, not the blend's
-                wide, near = ctx.speeds.across_gap(command, self.speed.warp)
-                if wide.any():
-                    g_slow, g_fast, _ = ctx.speeds.bracket(command)
-                    slow, fast = np.where(wide, g_slow, slow), np.where(wide, g_fast, fast)
-                    w = np.where(wide, near, w)
-                    # the blend speed chooses nothing there: its integral would wind down to a
-                    # bound and carry over into the next command
-                    self.governor.reset(chars[wide])
-            self._lead[chars] = np.where(w >= 0.5, fast, slow)
+        if self.speed.gap and self.speed.warp > 0:
+            # across a gap the warp cannot bridge, the command's nearer trial alone (under every
+            # blend: a blend of a walk's and a jog's windows is neither gait), not the blend's
+            wide, near = ctx.speeds.across_gap(command, self.speed.warp)
+            if wide.any():
+                g_slow, g_fast, _ = ctx.speeds.bracket(command)
+                slow, fast = np.where(wide, g_slow, slow), np.where(wide, g_fast, fast)
+                w = np.where(wide, near, w)
+                # the blend speed chooses nothing there: its integral would wind down to a
+                # bound and carry over into the next command
+                self.governor.reset(chars[wide])
+        self._lead[chars] = np.where(w >= 0.5, fast, slow)
         xc = x[torch.as_tensor(chars, device=ctx.device)]
         both = torch.as_tensor(np.stack([slow, fast]), device=ctx.device)
         rows = list(ctx.tracks.align(xc, both, ctx.track_X).cpu().numpy())

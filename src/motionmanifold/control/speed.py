@@ -66,8 +66,14 @@ class SpeedConfig:
     # (SynthesisConfig.confine) against "states" alone, subject 07's 38 held speeds
     # (bench_speed.py): settled within 1.5 s 37/38 against 30/38, locked foot skating within the
     # real trials' most 34/38 against 26/38, no frame off the manifold against 332, ramps' RMS
-    # 0.105 against 0.095 m/s (the README's "Between the trials")
-    blend: str = "nearest"
+    # 0.105 against 0.095 m/s (the README's "Between the trials"). "projections" against
+    # "nearest" on the default manifold, both confined (bench_speed.py --blend projections --also
+    # blend=nearest): stride and cadence within 10% 35/38 against 27/38, settled 36/38 against
+    # 34/38, jerk 2,493 against 2,737 m/s^3, ramps 0.077-0.098 against 0.092-0.101 m/s, locked
+    # skating within the real trials' most 34/38 against 36/38; on subject 16 (bench_turning.py)
+    # turn durations in range 5/6 against 4/6, the rest within a turn or 0.1 s. Both on two
+    # smoothed-manifold models: the gait tied (36/38), settled 29 against 33
+    blend: str = "projections"
     # "nearest" only: a character keeps the trial it follows while the blend speed is within this
     # fraction of that trial's speed (hysteresis; the warp covers the difference), instead of
     # changing trials at every midpoint between two trials' speeds; 0 is off. On subject 07
@@ -76,12 +82,14 @@ class SpeedConfig:
     # within the real trials' most at 31 against 35 and settling within 1.5 s 32 against 33: a
     # trade, hence off (README, "Between the trials")
     stay: float = 0.0
-    # "nearest" only, beyond the paper: a command between two trials further apart than the warp
-    # covers from either side (subject 16: no straight trial between the 1.70 m/s walk and the
-    # 2.67 m/s jog) follows the trial nearer the command (by ratio), warped, instead of the one
-    # nearer the governor's blend speed: there the blend speed swings about the midpoint, and the
-    # character changed between a walk and a jog every 0.5 s at 2.2 m/s (the jog's largest joint
-    # move 0.67 m in a frame, the real trials' most 0.12). False: the blend speed's, always
+    # beyond the paper: a command between two trials further apart than the warp covers from
+    # either side (subject 16: no straight trial between the 1.70 m/s walk and the 2.67 m/s jog)
+    # follows the trial nearer the command (by ratio) alone, warped, instead of the one nearer
+    # the governor's blend speed (under "nearest": there the blend speed swings about the
+    # midpoint, and the character changed between a walk and a jog every 0.5 s at 2.2 m/s, the
+    # jog's largest joint move 0.67 m in a frame, the real trials' most 0.12) or the two trials'
+    # blend (under "states" and "projections": a mean of a walk's and a jog's windows). False:
+    # the blend speed's, always
     gap: bool = True
     # like SynthesisConfig.track_gain for a trial: each new state moves this fraction of the way
     # to the blend of the two windows' next rows (0: DYN alone)
@@ -152,6 +160,13 @@ class SpeedConfig:
     # against 11 of 38 (bench_speed.py --also cadence=0; README, Benchmarks)
     cadence: float = 1.0
     cadence_window: float = 1.0  # seconds of gait phase the cadence governor's stride rate is over
+    # beyond the paper: a new speed command more than this fraction away from the speed commanded
+    # until then starts the governor's integral from 0, as a first speed command does. The offset
+    # it held belonged to the gait it leaves: run -> walk on subject 16 (3 -> 1 m/s) carried a
+    # run's +0.35 m/s into the walk, which followed the 1.29 m/s trial slowed at the warp's limit
+    # and walked 5-13% fast for 2.4 s, the error within the band the integral leaves to the warp
+    # (bench_turning.py --reset-beyond 0). Small changes (a joystick's) keep the integral. 0: never
+    reset_beyond: float = 0.15
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.gain) and self.gain >= 0):
@@ -189,6 +204,8 @@ class SpeedConfig:
             raise MotionManifoldError(f"speed alignment must be nearest or phase, got {self.align!r}")
         if not (math.isfinite(self.margin) and self.margin >= 0):
             raise MotionManifoldError(f"speed margin must be >= 0, got {self.margin}")
+        if not (math.isfinite(self.reset_beyond) and self.reset_beyond >= 0):
+            raise MotionManifoldError(f"speed reset_beyond must be >= 0, got {self.reset_beyond}")
 
 
 @dataclass(frozen=True)

@@ -105,6 +105,13 @@ def test_stepping_the_crowd_is_the_synthesis_of_the_same_schedule(run: mm.Run, c
     assert np.linalg.norm(frames[-1].root[0] - frames[0].root[0]) > 0.1  # it walked
 
 
+def test_warm_up_makes_the_nearest_blends_table(trained_run: Path) -> None:
+    run = mm.load(trained_run)
+    run.warm_up(precision="float32")
+    assert set(run.ctx._decoded_projections) == {"float32"}
+    assert len(run.ctx._decoded_projections["float32"]) == len(run.ctx.track_X)
+
+
 def test_speed_ramps_from_the_walked_speed_and_commands_are_reported(run: mm.Run) -> None:
     crowd = run.controller(starts="07_04@0.3")
     crowd.run(70)
@@ -450,7 +457,8 @@ def test_heading_control_is_refused_where_no_trial_turns(run: mm.Run) -> None:
 def test_stop_comes_to_a_stand_and_is_refused_without_stopping_trials(
     stopping_run: Path, turning_run: Path
 ) -> None:
-    crowd = mm.load(stopping_run).controller(starts=["16_16@0.3", "16_16@0.5"])
+    stopping = mm.load(stopping_run)
+    crowd = stopping.controller(starts=["16_16@0.3", "16_16@0.5"])
     crowd.stop(characters=1)
     assert crowd.commands() == ["", "stop"] and crowd.commanded()[1] == 0.0
     frames = frames_of(crowd, 20)
@@ -458,5 +466,10 @@ def test_stop_comes_to_a_stand_and_is_refused_without_stopping_trials(
     # a stopped character has no speed to keep: a turn must say how fast it walks on
     with pytest.raises(mm.MotionManifoldError, match=r"character 1 has stopped; give a 'speed'"):
         crowd.set_heading(90, characters=1)
+    # a ramp out of a stop starts from the speed walked (within the trials'), not from 0 m/s
+    lo, hi = stopping.speed_range
+    crowd.set_speed(hi, over=1.0, characters=1)
+    start = crowd.driver.commanded_speed(1)
+    assert lo <= start <= hi and crowd.commands()[1].startswith("speed=") and ".." in crowd.commands()[1]
     with pytest.raises(mm.MotionManifoldError, match="no training trial stops"):
         mm.load(turning_run).controller(starts=["16_16@0.3"]).stop()

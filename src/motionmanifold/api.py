@@ -191,12 +191,13 @@ class Run:
         before it serves."""
         crowd = self.controller([f"{self.trials[0]}@0"], precision=precision)
         crowd.step()
-        # under blend "nearest", the speed blend's table of window projections
-        # (SynthesisContext.decoded_projections), made on the first speed command otherwise
         low, high = self.speed_range
         if high > low:
             crowd.set_speed(round((low + high) / 2, 2))
             crowd.step()
+        # the nearest blend's table of window projections (SynthesisContext.decoded_projections),
+        # made on a "nearest" crowd's first speed command otherwise (~65 ms, within a tick)
+        self.ctx.decoded_projections(torch.zeros(0, dtype=torch.long, device=self.ctx.device), precision)
 
     def controller(
         self,
@@ -378,7 +379,8 @@ class Crowd:
                 raise MotionManifoldError(f"set_speed: {v!r} is not a positive speed in m/s")
             self._run.ctx.speeds.check(speed, "set_speed", self.driver.speed.extrapolate)
             start = self.driver.commanded_speed(b)
-            if not math.isfinite(start):  # not under a speed command: ramp from the walked speed
+            if not (math.isfinite(start) and start > 0):  # not walking on command (or stopped):
+                # ramp from the walked speed
                 start = float(np.clip(walked[b], lo, hi)) if np.isfinite(walked[b]) else speed
             target = SpeedTarget(start, speed, ramp) if ramp else SpeedTarget.hold(speed)
             commands[b] = SpeedCommand(target, target.spec)

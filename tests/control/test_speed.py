@@ -101,8 +101,16 @@ def test_across_a_wide_gap_the_command_chooses_the_trial_not_the_blend_speed(
             controls, *_ = driver._speed_states(x, np.array([0]), np.array([True]))
             assert int(driver._lead[0]) == lead, blend
             assert driver.governor.offset[0] == pytest.approx(0.0 if gap else -0.6)
-            # across the gap, under every blend, the control states are the nearer trial's rows alone
+            # across the gap, under every blend, the control window is the nearer trial's rows alone
             assert torch.equal(controls.states, fast_states) == gap, blend
+            if gap:  # and so are the projections Psi is given
+                rows = ctx.tracks.history[fast_rows]
+                want = {
+                    "projections": ctx.projected[rows],
+                    "nearest": ctx.decoded_projections(rows, driver.controller.precision),
+                    "states": driver.controller.project(fast_states),
+                }[blend]
+                torch.testing.assert_close(controls.projected, want, rtol=0, atol=1e-6)
 
 
 def test_walked_speed_is_the_mean_of_the_trailing_window() -> None:
@@ -154,6 +162,9 @@ def test_the_top_pull_works_only_at_the_top_of_the_range_in_proportion_to_the_sh
         SpeedConfig(blend="mean")
     with pytest.raises(MotionManifoldError, match=r"reset_beyond must be >= 0, got -0\.1"):
         SpeedConfig(reset_beyond=-0.1)
+    with pytest.raises(MotionManifoldError, match=r"stay \(--stay\) needs the nearest blend"):
+        SpeedConfig(stay=0.1)  # the default blend is "projections"
+    SpeedConfig(stay=0.1, blend="nearest")
 
 
 @pytest.mark.parametrize(
@@ -350,6 +361,21 @@ def test_a_ramp_given_again_starts_again_and_the_governor_resets_from_other_cont
     assert driver.governor.offset[0] == offset
     driver.command(0, SpeedCommand(SpeedTarget.hold(b), "b"))  # a change of gait: it restarts
     assert b > 1.15 * near and driver.governor.offset[0] == 0.0
+    # small steps carry it on until they add up to more than 15% from the speed it started at
+    # (b), down as well as up; a ramp goes by its end, not by the speed it starts from
+    for _ in range(30):
+        driver.step()
+    for v, kept in ((b / 1.1, True), (b / 1.2, False)):
+        before = float(driver.governor.offset[0])
+        assert before != 0.0
+        driver.command(0, SpeedCommand(SpeedTarget.hold(round(v, 3)), "v"))
+        assert (driver.governor.offset[0] == before) == kept, v
+        for _ in range(30):
+            driver.step()
+    now = driver.commanded_speed(0)
+    assert driver.governor.offset[0] != 0.0
+    driver.command(0, SpeedCommand(SpeedTarget(now, round(now * 1.3, 3), 20), "ramp"))
+    assert driver.governor.offset[0] == 0.0
     driver.step()
     # reset_beyond=0: speed to speed always carries the integral on
     keep = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], speed=SpeedConfig(gap=False, reset_beyond=0))

@@ -118,6 +118,7 @@ class Driver:
         "_stall",
         "_stall_row",
         "_lead",
+        "_reset_speed",
         "kept_speed",
         "own_step",
         "cadence_log",
@@ -237,8 +238,12 @@ class Driver:
         self._snap_age = np.full(B, np.inf)
         self._body = torch.as_tensor(ctx.body_columns)
         self._cruise = np.full(B, np.nan)  # a heading command's speed when it commands none
-        # the trial a speed-commanded character followed at the last step ("nearest"), -1: none
+        # the trial a speed-commanded character followed at the last step (the heavier-weighted of
+        # the two it blends; "nearest" and the gap rule follow it alone), -1: none
         self._lead = np.full(B, -1, dtype=np.int64)
+        # the speed (a command's end) at which the governor's integral last started from 0
+        # (SpeedConfig.reset_beyond), NaN: none
+        self._reset_speed = np.full(B, np.nan)
         # the governor's blend speed at the last step (NaN for characters not under a speed command)
         self.blend_speed = np.full(B, np.nan)
         self.default = default
@@ -420,11 +425,17 @@ class Driver:
         ):
             self.governor.reset(np.asarray([b]))
             self._lead[b] = -1
+            self._reset_speed[b] = np.nan if speed is None else speed.end
         elif speed is not None and self.speed.reset_beyond > 0:
-            # a change of gait: the integral the last speed needed is not the new one's
-            before = self.commanded_speed(b)
-            if np.isfinite(before) and abs(speed.start - before) > self.speed.reset_beyond * before:
+            # a change of gait: the integral the speed of its last start needed is not the new
+            # one's. Against the command's end (a ramp's goal) and the speed of the integral's last
+            # start, so that a ramp, or a slider moved in small steps, resets it as a jump does
+            ref = float(self._reset_speed[b])
+            if not np.isfinite(ref) or max(ref, speed.end) > (1.0 + self.speed.reset_beyond) * min(
+                ref, speed.end
+            ):
                 self.governor.reset(np.asarray([b]))
+                self._reset_speed[b] = speed.end
         if isinstance(cmd, HeadingCommand):
             if speed is None:  # the speed walked now, within the range speed control can hold
                 walked = float(self.walked.mean()[b])

@@ -160,12 +160,13 @@ class SpeedConfig:
     # against 11 of 38 (bench_speed.py --also cadence=0; README, Benchmarks)
     cadence: float = 1.0
     cadence_window: float = 1.0  # seconds of gait phase the cadence governor's stride rate is over
-    # beyond the paper: a new speed command more than this fraction away from the speed commanded
-    # until then starts the governor's integral from 0, as a first speed command does. The offset
-    # it held belonged to the gait it leaves: run -> walk on subject 16 (3 -> 1 m/s) carried a
-    # run's +0.35 m/s into the walk, which followed the 1.29 m/s trial slowed at the warp's limit
-    # and walked 5-13% fast for 2.4 s, the error within the band the integral leaves to the warp
-    # (bench_turning.py --reset-beyond 0). Small changes (a joystick's) keep the integral. 0: never
+    # beyond the paper: a new speed command whose speed (a ramp's end) is more than this ratio
+    # (1 + reset_beyond, either way) from the speed at which the governor's integral last started
+    # starts it from 0 again, as a first speed command does. The offset it held belonged to the
+    # gait it leaves: run -> walk on subject 16 (3 -> 1 m/s) carried a run's +0.35 m/s into the
+    # walk, which followed the 1.29 m/s trial slowed at the warp's limit and walked 5-13% fast for
+    # 2.4 s, the error within the band the integral leaves to the warp (bench_turning.py
+    # --reset-beyond 0). Small changes (a joystick's) keep the integral until they add up. 0: never
     reset_beyond: float = 0.15
 
     def __post_init__(self) -> None:
@@ -177,6 +178,10 @@ class SpeedConfig:
             raise MotionManifoldError(f"speed blend must be one of {', '.join(BLENDS)}, got {self.blend!r}")
         if not (math.isfinite(self.stay) and 0.0 <= self.stay < 0.5):
             raise MotionManifoldError(f"speed stay must be in [0, 0.5), got {self.stay}")
+        if self.stay > 0 and self.blend != "nearest":
+            raise MotionManifoldError(
+                f"speed stay (--stay) needs the nearest blend (--blend nearest), got blend {self.blend!r}"
+            )
         if not 0.0 <= self.pull <= 1.0:
             raise MotionManifoldError(f"speed pull must be in [0, 1], got {self.pull}")
         if not 0.0 <= self.top_pull <= 1.0:

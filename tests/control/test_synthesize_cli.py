@@ -126,7 +126,7 @@ def test_synthesize_confined_keeps_every_frame_on_the_manifold_and_says_so(
     assert free.returncode == 0, free.stderr
     assert "frames confined" not in free.stdout
     assert int(re.search(r"(\d+) frames off the manifold", free.stdout)[1]) > 0  # type: ignore[index]
-    r = cli(*base, "--confine", "0.4", "--blend", "states", "--stay", "0.1", "--json", str(js))
+    r = cli(*base, "--confine", "0.4", "--blend", "nearest", "--stay", "0.1", "--json", str(js))
     assert r.returncode == 0, r.stderr
     assert "0 frames off the manifold" in r.stdout
     confined = int(re.search(r"(\d+) frames confined", r.stdout)[1])  # type: ignore[index]
@@ -134,7 +134,7 @@ def test_synthesize_confined_keeps_every_frame_on_the_manifold_and_says_so(
     assert confined > 0 and len(record["confined_frames"]) == confined
     assert record["off_manifold_frames"] == [] and record["config"]["confine"] == 0.4
     # the speed options are recorded with the rest of what reproduces the synthesis
-    assert record["config"]["speed"]["blend"] == "states" and record["config"]["speed"]["stay"] == 0.1
+    assert record["config"]["speed"]["blend"] == "nearest" and record["config"]["speed"]["stay"] == 0.1
     # by default: bound at 0.45 under the tracking recipe, off under the paper's (Algorithm 1)
     r = cli(*base, "--json", str(js))
     assert r.returncode == 0, r.stderr
@@ -155,6 +155,7 @@ def test_synthesize_confined_keeps_every_frame_on_the_manifold_and_says_so(
         (["--start", "07_04@0.1", "--control", "10:07_12+"], "FRAME:TARGET\\[\\+COUNT\\]"),
         (["--start", "07_04@0.1", "--control", "10:nowhere/walk.amc"], "no such file"),
         (["--start", "07_04@0.1", "--default", "sometimes"], "--default must be own or hold"),
+        (["--start", "07_04@0.1", "--stay", "0.1"], r"stay \(--stay\) needs the nearest blend"),
         (["--start", "07_04@0.1", "--recipe", "paper", "--variant", "no-gplvm"], "no trained model"),
         (["--start", "1,2"], "needs 3 values"),
         (["--start", "07_04@0.1", "--frames", "1"], "--frames"),

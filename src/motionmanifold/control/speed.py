@@ -77,10 +77,10 @@ class SpeedConfig:
     # "nearest" only: a character keeps the trial it follows while the blend speed is within this
     # fraction of that trial's speed (hysteresis; the warp covers the difference), instead of
     # changing trials at every midpoint between two trials' speeds; 0 is off. On subject 07
-    # (bench_speed.py --also stay=0.1) the ramps' lagged RMS 0.087-0.092 against 0.081-0.103 m/s
-    # and stride and cadence within 10% at 38 of 38 held speeds against 32, but the locked feet
-    # within the real trials' most at 31 against 35 and settling within 1.5 s 32 against 33: a
-    # trade, hence off (README, "Between the trials")
+    # (bench_speed.py --blend nearest --also stay=0.1) the ramps' lagged RMS 0.087-0.092 against
+    # 0.081-0.103 m/s and stride and cadence within 10% at 38 of 38 held speeds against 32, but
+    # the locked feet within the real trials' most at 31 against 35 and settling within 1.5 s 32
+    # against 33: a trade, hence off (README, "Between the trials")
     stay: float = 0.0
     # beyond the paper: a command between two trials further apart than the warp covers from
     # either side (subject 16: no straight trial between the 1.70 m/s walk and the 2.67 m/s jog)

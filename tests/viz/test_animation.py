@@ -18,7 +18,7 @@ from motionmanifold.mocap.amc import read_amc
 from motionmanifold.mocap.asf import AsfSkeleton
 from motionmanifold.mocap.motion import Motion
 from motionmanifold.mocap.skeleton import Skeleton
-from motionmanifold.viz.animation import Footprint, animate, footprints, frame_indices
+from motionmanifold.viz.animation import Footprint, _title_lines, animate, footprints, frame_indices
 from motionmanifold.viz.backend import pyplot
 
 FEET_NAMES = ("root", "lfoot", "ltoes", "rfoot", "rtoes")
@@ -283,3 +283,15 @@ def test_mp4_goes_through_ffmpeg_atomically(tmp_path: Path, monkeypatch: pytest.
         animate(glide(20, 60.0), out / "again.mp4", size=(3.0, 2.0), dpi=50)
     assert os.listdir(out) == ["walk.mp4"]
     assert pyplot().get_fignums() == []
+
+
+def test_a_long_title_is_wrapped_to_the_frame_and_cut_after_two_lines() -> None:
+    assert _title_lines("", 4.8) == []
+    assert _title_lines("full, tracking: 07_04@0.3", 4.8) == ["full, tracking: 07_04@0.3"]
+    chars = int(4.8 * 72 / 6)  # the width in average glyphs of the title's size
+    title = "full, tracking: 16_16@0.3 60:speed=1 180:speed=1,turn=90 420:speed=2.2 660:stop"
+    lines = _title_lines(title, 4.8)
+    assert len(lines) == 2 and all(len(line) <= chars for line in lines)
+    assert " ".join(lines) == title  # every word kept when two lines hold it
+    many = _title_lines(" ".join(f"{k}:speed=1.{k % 10}" for k in range(60, 1200, 60)), 4.8)
+    assert len(many) == 2 and many[-1].endswith("...") and len(many[-1]) <= chars

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import math
 import subprocess
+import textwrap
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +29,23 @@ FOOT_COLOURS = {"left": "tab:blue", "right": "tab:red"}
 GRID_STEP = 0.5  # m between ground grid lines
 MARGIN = 0.3  # m of room around the figure inside the view box
 VIEW = (15.0, -25.0)  # camera elevation and azimuth, degrees
+
+
+TITLE_SIZE = 10  # points
+
+
+def _title_lines(title: str, width_inches: float, most: int = 2) -> list[str]:
+    """The title wrapped to the figure's width (a long --control list ran off both edges of the
+    frame), at most ``most`` lines, the last cut short with "..." if it still does not fit."""
+    if not title:
+        return []
+    # an average glyph of the default sans-serif font is about 0.6 of its size wide
+    chars = max(16, int(width_inches * 72 / (0.6 * TITLE_SIZE)))
+    lines = textwrap.wrap(title, chars, break_on_hyphens=False) or [title[:chars]]
+    if len(lines) > most:
+        lines = lines[:most]
+        lines[-1] = lines[-1][: chars - 3].rstrip() + "..."
+    return lines
 
 
 @dataclass(frozen=True)
@@ -196,7 +214,10 @@ def animate(
     plt = pyplot()
     fig = plt.figure(figsize=size, dpi=dpi)
     try:
-        ax = fig.add_axes((0.0, 0.0, 1.0, 0.92 if title else 1.0), projection="3d")
+        lines = _title_lines(title, size[0])
+        ax = fig.add_axes(
+            (0.0, 0.0, 1.0, 1.0 - 0.07 * len(lines) - (0.01 if lines else 0.0)), projection="3d"
+        )
         ax.set_axis_off()
         # the camera looks down on the floor, so a fixed draw order is right and saves depth sorting
         ax.computed_zorder = False
@@ -220,8 +241,8 @@ def animate(
             for f in feet
         }
         body = ax.plot([], [], [], color="0.15", lw=2.0, solid_capstyle="round", zorder=3)[0]
-        if title:
-            fig.suptitle(title, fontsize=10)
+        if lines:
+            fig.suptitle("\n".join(lines), fontsize=TITLE_SIZE)
         if feet:
             fig.legend(handles=list(foot_lines.values()), loc="lower left", fontsize=8, frameon=False)
         clock = fig.text(0.98, 0.02, "", ha="right", va="bottom", fontsize=8, family="monospace")

@@ -167,6 +167,71 @@ def test_the_top_pull_works_only_at_the_top_of_the_range_in_proportion_to_the_sh
     SpeedConfig(stay=0.1, blend="nearest")
 
 
+def test_a_jump_starts_the_governor_afresh_by_the_speed_its_integral_belongs_to_either_way() -> None:
+    m = SpeedMap.of([0.9, 1.9])
+    gov = SpeedGovernor(2, 60.0, SpeedConfig(reset_beyond=0.15), m)
+
+    def wound(b: int) -> None:
+        gov.offset[b] = 0.2
+
+    def hold(b: int, v: float, fresh: bool = False) -> bool:
+        return gov.command(b, v, v, fresh)
+
+    assert hold(0, 1.0, fresh=True) and gov.offset[0] == 0.0 and gov.started_at[0] == 1.0
+    wound(0)
+    assert not hold(0, 1.1) and gov.offset[0] == 0.2  # within 15%: carried on
+    assert not hold(0, 1.14) and gov.started_at[0] == 1.0  # by the start, not by the last command
+    assert hold(0, 1.16) and gov.offset[0] == 0.0 and gov.started_at[0] == 1.16
+    wound(0)
+    assert not hold(0, 1.16 / 1.14)  # down as well as up
+    assert hold(0, 1.16 / 1.16) and gov.offset[0] == 0.0
+    wound(0)
+    assert hold(0, 1.0, fresh=True) and gov.offset[0] == 0.0  # after other control: always
+    # a character with no start yet (a heading command that kept the walked speed) starts at once
+    assert hold(1, 1.2) and gov.started_at[1] == 1.2
+    # the gap rule's reset keeps the speed it belongs to; take and extend carry it
+    wound(1)
+    gov.reset(np.array([1]))
+    assert gov.offset[1] == 0.0 and gov.started_at[1] == 1.2
+    gov.extend(gov.take(np.array([1])))
+    np.testing.assert_array_equal(gov.started_at, [1.0, 1.2, 1.2])
+    # reset_beyond=0: speed to speed always carries the integral on
+    keep = SpeedGovernor(1, 60.0, SpeedConfig(reset_beyond=0.0), m)
+    keep.command(0, 1.0, 1.0, fresh=True)
+    keep.offset[0] = 0.2
+    assert not keep.command(0, 1.8, 1.8, fresh=False) and keep.offset[0] == 0.2
+
+
+def test_a_ramp_carries_the_governor_along_within_a_gait_and_starts_it_afresh_across_a_gap() -> None:
+    # subject 16's shape: walks up to 1.7 m/s, a gap a warp of 0.15 does not bridge, runs from 2.67
+    m = SpeedMap.of([0.9, 1.1, 1.3, 1.5, 1.7, 2.67, 3.0, 4.0])
+    assert [m.gait(v, 0.15) for v in (1.0, 1.7, 2.1, 2.2, 2.67, 4.0)] == [0, 0, 0, 1, 1, 1]  # 2.13 between
+    assert m.gait(2.2, 0.0) == 5  # no warp: every two trials of different speeds are apart
+    walks = SpeedMap.of([0.91, 1.0, 1.1, 1.2, 1.3, 1.45, 1.6, 1.75, 1.91])  # subject 07's shape
+    assert {walks.gait(v, 0.15) for v in (0.91, 1.4, 1.91)} == {0}
+    gov = SpeedGovernor(1, 60.0, SpeedConfig(reset_beyond=0.15), m)
+    gov.command(0, 1.0, 1.0, fresh=True)
+    gov.offset[0] = 0.2
+    # a walk's ramp from 1.0 to 1.6: carried along, and the integral belongs to 1.6 after it
+    assert not gov.command(0, 1.0, 1.6, fresh=False) and gov.offset[0] == 0.2 and gov.started_at[0] == 1.6
+    assert not gov.command(0, 1.5, 1.5, fresh=False)  # a hold within 15% of 1.6 (not of 1.0)
+    assert gov.command(0, 1.0, 1.0, fresh=False)  # a jump back to 1.0 (38% from 1.6) resets
+    # a ramp that starts away from the speed its integral belongs to is a jump first
+    gov.offset[0] = 0.2
+    assert gov.command(0, 1.3, 1.4, fresh=False) and gov.offset[0] == 0.0 and gov.started_at[0] == 1.4
+    # walk -> run by a ramp from the current speed: a change of gait resets; run -> walk too
+    gov.offset[0] = 0.2
+    assert gov.command(0, 1.4, 3.0, fresh=False) and gov.offset[0] == 0.0 and gov.started_at[0] == 3.0
+    gov.offset[0] = 0.35
+    assert gov.command(0, 3.0, 1.0, fresh=False) and gov.offset[0] == 0.0 and gov.started_at[0] == 1.0
+    # without the gap rule (or the warp that defines a gap) a ramp never resets
+    for cfg in (SpeedConfig(gap=False), SpeedConfig(warp=0.0)):
+        other = SpeedGovernor(1, 60.0, cfg, m)
+        other.command(0, 3.0, 3.0, fresh=True)
+        other.offset[0] = 0.35
+        assert not other.command(0, 3.0, 1.0, fresh=False) and other.offset[0] == 0.35
+
+
 @pytest.mark.parametrize(
     ("align", "blend", "at", "weight"),
     [
@@ -362,7 +427,7 @@ def test_a_ramp_given_again_starts_again_and_the_governor_resets_from_other_cont
     driver.command(0, SpeedCommand(SpeedTarget.hold(b), "b"))  # a change of gait: it restarts
     assert b > 1.15 * near and driver.governor.offset[0] == 0.0
     # small steps carry it on until they add up to more than 15% from the speed it started at
-    # (b), down as well as up; a ramp goes by its end, not by the speed it starts from
+    # (b), down as well as up
     for _ in range(30):
         driver.step()
     for v, kept in ((b / 1.1, True), (b / 1.2, False)):
@@ -373,9 +438,16 @@ def test_a_ramp_given_again_starts_again_and_the_governor_resets_from_other_cont
         for _ in range(30):
             driver.step()
     now = driver.commanded_speed(0)
-    assert driver.governor.offset[0] != 0.0
+    before = float(driver.governor.offset[0])
+    assert before != 0.0
+    # a ramp from the speed walked now carries the integral along (no gap rule here, one gait);
+    # one that starts away from it is a jump
     driver.command(0, SpeedCommand(SpeedTarget(now, round(now * 1.3, 3), 20), "ramp"))
-    assert driver.governor.offset[0] == 0.0
+    assert driver.governor.offset[0] == before
+    driver.command(0, SpeedCommand(SpeedTarget(round(now * 1.3, 3), now, 20), "ramp back"))
+    assert driver.governor.offset[0] == before  # it belongs to the first ramp's end now
+    driver.command(0, SpeedCommand(SpeedTarget(lo, b, 20), "jump and ramp"))
+    assert lo < now / 1.15 and driver.governor.offset[0] == 0.0
     driver.step()
     # reset_beyond=0: speed to speed always carries the integral on
     keep = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], speed=SpeedConfig(gap=False, reset_beyond=0))

@@ -118,7 +118,6 @@ class Driver:
         "_stall",
         "_stall_row",
         "_lead",
-        "_reset_speed",
         "kept_speed",
         "own_step",
         "cadence_log",
@@ -241,9 +240,6 @@ class Driver:
         # the trial a speed-commanded character followed at the last step (the heavier-weighted of
         # the two it blends; "nearest" and the gap rule follow it alone), -1: none
         self._lead = np.full(B, -1, dtype=np.int64)
-        # the speed (a command's end) at which the governor's integral last started from 0
-        # (SpeedConfig.reset_beyond), NaN: none
-        self._reset_speed = np.full(B, np.nan)
         # the governor's blend speed at the last step (NaN for characters not under a speed command)
         self.blend_speed = np.full(B, np.nan)
         self.default = default
@@ -420,22 +416,17 @@ class Driver:
         if speed is not None:
             for v in {speed.start, speed.end}:
                 self.ctx.speeds.check(v, cmd.label if cmd else "", self.speed.extrapolate)
-        if isinstance(cmd, SpeedCommand | HeadingCommand) and not isinstance(
+        fresh = isinstance(cmd, SpeedCommand | HeadingCommand) and not isinstance(
             old, SpeedCommand | HeadingCommand
-        ):
-            self.governor.reset(np.asarray([b]))
+        )
+        if fresh or speed is not None:
+            # the governor's integral starts afresh after other control, or on a change of gait
+            if speed is None:
+                self.governor.command(b, np.nan, np.nan, fresh)
+            else:
+                self.governor.command(b, speed.at(0), speed.end, fresh)
+        if fresh:
             self._lead[b] = -1
-            self._reset_speed[b] = np.nan if speed is None else speed.end
-        elif speed is not None and self.speed.reset_beyond > 0:
-            # a change of gait: the integral the speed of its last start needed is not the new
-            # one's. Against the command's end (a ramp's goal) and the speed of the integral's last
-            # start, so that a ramp, or a slider moved in small steps, resets it as a jump does
-            ref = float(self._reset_speed[b])
-            if not np.isfinite(ref) or max(ref, speed.end) > (1.0 + self.speed.reset_beyond) * min(
-                ref, speed.end
-            ):
-                self.governor.reset(np.asarray([b]))
-                self._reset_speed[b] = speed.end
         if isinstance(cmd, HeadingCommand):
             if speed is None:  # the speed walked now, within the range speed control can hold
                 walked = float(self.walked.mean()[b])

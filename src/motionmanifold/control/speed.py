@@ -160,13 +160,15 @@ class SpeedConfig:
     # against 11 of 38 (bench_speed.py --also cadence=0; README, Benchmarks)
     cadence: float = 1.0
     cadence_window: float = 1.0  # seconds of gait phase the cadence governor's stride rate is over
-    # beyond the paper: a new speed command whose speed (a ramp's end) is more than this ratio
-    # (1 + reset_beyond, either way) from the speed at which the governor's integral last started
-    # starts it from 0 again, as a first speed command does. The offset it held belonged to the
-    # gait it leaves: run -> walk on subject 16 (3 -> 1 m/s) carried a run's +0.35 m/s into the
-    # walk, which followed the 1.29 m/s trial slowed at the warp's limit and walked 5-13% fast for
-    # 2.4 s, the error within the band the integral leaves to the warp (bench_turning.py
-    # --reset-beyond 0). Small changes (a joystick's) keep the integral until they add up. 0: never
+    # beyond the paper: a new speed command that jumps more than this ratio (1 + reset_beyond,
+    # either way) from the speed the governor's integral belongs to (where it last started, or a
+    # ramp's end), or a ramp that changes gait (across SpeedConfig.gap's gap: walk <-> run),
+    # starts the integral from 0 again, as a first speed command does (SpeedGovernor.command).
+    # The offset it held belonged to the gait it leaves: run -> walk on subject 16 (3 -> 1 m/s)
+    # carried a run's +0.35 m/s into the walk, which followed the 1.29 m/s trial slowed at the
+    # warp's limit and walked 5-13% fast for 2.4 s, the error within the band the integral leaves
+    # to the warp (bench_turning.py --reset-beyond 0). Small changes (a joystick's) keep the
+    # integral until they add up; within a gait a ramp carries it along. 0: never
     reset_beyond: float = 0.15
 
     def __post_init__(self) -> None:
@@ -317,6 +319,15 @@ class SpeedMap:
         t = np.asarray(self.tracks)
         return t[lo], t[hi], w
 
+    def gait(self, speed: float, reach: float) -> int:
+        """Which gait a speed is of: the number of gaps (as :meth:`across_gap`'s, two neighbouring
+        trials further apart than a warp of +-``reach`` covers) whose middle by ratio lies below
+        it. On subject 16, 0 for the walks, 1 for the jogs and runs; on subject 07 always 0."""
+        s = np.asarray(self.speeds)
+        slow, fast = s[:-1], s[1:]
+        wide = (1.0 + reach) * slow < (1.0 - reach) * fast
+        return int(np.count_nonzero(wide & (slow * fast < speed * speed)))
+
     def across_gap(self, speed: Array, reach: float) -> tuple[NDArray[np.bool_], Array]:
         """For each speed (B,): whether it lies between two trials further apart than a time warp
         of +-``reach`` covers from either side ((1 + reach) slower < (1 - reach) faster), and
@@ -451,6 +462,10 @@ class SpeedGovernor:
         self.cfg = cfg
         self.fps = fps
         self.offset = np.zeros(batch)  # blend speed - command, the integral state
+        # the commanded speed each character's integral belongs to (SpeedConfig.reset_beyond): the
+        # speed at which it last started from 0, or a ramp's end since; NaN: none
+        self.started_at = np.full(batch, np.nan)
+        self.speeds = speed_map
         lo, hi = speed_map.low, speed_map.high
         reach = cfg.margin * (hi - lo) if cfg.extrapolate else 0.0
         self.bounds = (lo - reach, hi + reach)
@@ -458,15 +473,38 @@ class SpeedGovernor:
     def take(self, index: NDArray[np.int64]) -> SpeedGovernor:
         """The integral states of these characters (copied)."""
         out = copy.copy(self)
-        out.offset = self.offset[index].copy()
+        out.offset, out.started_at = self.offset[index].copy(), self.started_at[index].copy()
         return out
 
     def extend(self, other: SpeedGovernor) -> None:
         self.offset = np.concatenate([self.offset, other.offset])
+        self.started_at = np.concatenate([self.started_at, other.started_at])
 
     def reset(self, chars: NDArray[np.int64]) -> None:
-        """A new speed command after another kind of control: the integral starts from 0."""
+        """The integral of these characters starts from 0 (its last start by a command is kept)."""
         self.offset[chars] = 0.0
+
+    def command(self, b: int, start: float, end: float, fresh: bool) -> bool:
+        """A new speed command for character ``b`` from ``start`` to ``end`` m/s (equal for a held
+        speed; a ramp's ends otherwise); ``fresh``: after another kind of control (or none).
+        Whether the integral starts from 0 (SpeedConfig.reset_beyond): where ``fresh``; where the
+        command jumps, its start more than reset_beyond either way from the speed the integral
+        belongs to (against that speed, not the last command's, so that a slider moved in small
+        steps resets it once the steps add up, down as well as up); and where a ramp changes gait
+        (SpeedMap.gait: across a gap the warp cannot bridge, subject 16's walk <-> run). Within a
+        gait the integral follows a ramp, and then belongs to its end: reset at a ramp's start
+        instead, subject 07's 1.8 -> 1.0 m/s ramp missed its aim (RMS 0.110 m/s against
+        0.077-0.086; bench_speed.py)."""
+        ref, rb = float(self.started_at[b]), self.cfg.reset_beyond
+        known = math.isfinite(ref)
+        jump = rb > 0 and (not known or max(ref, start) > (1.0 + rb) * min(ref, start))
+        gaps = rb > 0 and self.cfg.gap and self.cfg.warp > 0
+        gait = gaps and known and self.speeds.gait(ref, self.cfg.warp) != self.speeds.gait(end, self.cfg.warp)
+        if fresh or jump or gait:
+            self.offset[b] = 0.0
+        if fresh or jump or gait or start != end:
+            self.started_at[b] = end
+        return fresh or jump or gait
 
     def blend_speed(
         self,

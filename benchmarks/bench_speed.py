@@ -45,7 +45,7 @@ from motionmanifold.control.schedule import Start, parse_start
 from motionmanifold.control.speed import BLENDS, SpeedConfig
 from motionmanifold.control.synthesis import SynthesisConfig
 from motionmanifold.dynamics.run import load_trained
-from motionmanifold.evaluation.metrics import mean_jerk
+from motionmanifold.evaluation.metrics import largest_pose_change, mean_jerk
 from motionmanifold.evaluation.speed import (
     HeldSpeed,
     Synthesizer,
@@ -98,6 +98,7 @@ def held_summary(
     real_jerk: list[float],
     real_modulation: list[float],
     seconds: float,
+    real_moves: list[float],
 ) -> list[str]:
     err = np.array([r.error for r in rows])
     settle = np.array([np.inf if r.settling is None else r.settling for r in rows], dtype=np.float64)
@@ -105,6 +106,7 @@ def held_summary(
     real_skate = [s.skating for s in real.samples]
     skate = np.array([r.gait.skating for r in rows])
     locked = np.array([r.skating_locked for r in rows])
+    moves = np.array([r.pose_change_locked for r in rows])
     jerk = np.array([r.jerk for r in rows])
     frames = sum(1 for _ in rows)
     return [
@@ -119,7 +121,9 @@ def held_summary(
         f"  foot skating {skate.mean():.3f} (max {skate.max():.3f}; real trials {min(real_skate):.3f}-"
         f"{max(real_skate):.3f}), with the feet locked (synthesize --foot-lock) {locked.mean():.3f} "
         f"(max {locked.max():.3f}, within the real trials' most {int(np.sum(locked <= max(real_skate)))}/"
-        f"{len(locked)}); jerk {np.nanmean(jerk):.0f} m/s^3 (real "
+        f"{len(locked)}; their largest joint move in a frame {np.nanmax(moves):.3f} m, median "
+        f"{np.nanmedian(moves):.3f}, the real trials' most {max(real_moves):.3f}); "
+        f"jerk {np.nanmean(jerk):.0f} m/s^3 (real "
         f"{min(real_jerk):.0f}-{max(real_jerk):.0f}); off-manifold frames "
         f"{sum(r.off_manifold for r in rows)} (confined by --confine {sum(r.confined for r in rows)}); "
         f"all finite {all(r.finite for r in rows)}",
@@ -191,6 +195,7 @@ def main() -> None:
     real = RealGait.of(ctx)
     real_jerk = [mean_jerk(frames.decode_trial(n)) for n in frames.names]
     real_modulation = [speed_modulation(frames.decode_trial(n)) for n in frames.names]
+    real_moves = [largest_pose_change(frames.decode_trial(n)) for n in frames.names]
     starts = [parse_start(s) for s in args.starts]
     print(
         f"{args.run}: {args.variant}, {args.recipe} recipe; "
@@ -235,7 +240,7 @@ def main() -> None:
         t0 = time.perf_counter()
         rows = held_speeds(frames, real, synth, starts, args.commands, args.frames)
         seconds = (time.perf_counter() - t0) / (args.frames * len(rows))
-        for line in held_summary(label, rows, real, real_jerk, real_modulation, seconds):
+        for line in held_summary(label, rows, real, real_jerk, real_modulation, seconds, real_moves):
             print(line)
         if args.per_command:
             for r in rows:

@@ -45,7 +45,7 @@ from motionmanifold.control.speed import BLENDS, SpeedConfig
 from motionmanifold.control.styles import STRAIGHT, of_kind
 from motionmanifold.control.synthesis import SynthesisConfig
 from motionmanifold.dynamics.run import load_trained
-from motionmanifold.evaluation.metrics import foot_skating
+from motionmanifold.evaluation.metrics import foot_skating, largest_pose_change
 from motionmanifold.evaluation.turning import (
     TurnSample,
     gait_changes,
@@ -242,12 +242,17 @@ def main() -> None:
     runs = [k for k in of_kind(ctx.styles, (STRAIGHT,)) if ctx.styles[k].speed > 2.0]
     real_skating = [foot_skating(f.decode_trial(f.names[k])) for k in runs]
     top = max(real_skating) if real_skating else float("nan")
-    print(f"\ngait changes (real straight runs' skating: {', '.join(f'{v:.2f}' for v in real_skating)}):")
+    run_moves = [largest_pose_change(f.decode_trial(f.names[k])) for k in runs]
+    print(
+        f"\ngait changes (real straight runs' skating: {', '.join(f'{v:.2f}' for v in real_skating)}; "
+        f"their largest joint move {max(run_moves, default=float('nan')):.3f} m):"
+    )
     for g in changes:
         settle = "never" if g.settle is None else f"{g.settle:.2f} s"
         print(
             f"  {g.start:g} -> {g.end:g} m/s: within 10% after {settle}, off-manifold {g.off_manifold}, "
-            f"skating {g.skating:.2f} [real max {top:.2f}], with the feet locked {g.skating_locked:.2f}"
+            f"skating {g.skating:.2f} [real max {top:.2f}], with the feet locked {g.skating_locked:.2f} "
+            f"(largest joint move {g.pose_change_locked:.3f} m)"
         )
 
     parts, _ = sequence_parts(ctx, config)

@@ -30,7 +30,7 @@ from ..features.footlock import foot_lock
 from ..features.frames import PoseFrames
 from ..mocap.kinematics import windowed_speed
 from ..mocap.motion import Motion
-from .metrics import foot_skating, mean_jerk
+from .metrics import foot_skating, largest_pose_change, mean_jerk
 from .steering import GaitSample, RealGait, window_speed
 
 Array = NDArray[np.float64]
@@ -82,6 +82,9 @@ class HeldSpeed:
     skating_locked: float = float("nan")
     modulation: float = float("nan")  # the tail's within-step speed variation (speed_modulation)
     confined: int = 0  # frames whose state SynthesisConfig.confine moved back within its limit
+    # the tail's largest frame-to-frame joint move relative to the root with the feet locked (m):
+    # what the lock's IK and its release add (metrics.largest_pose_change)
+    pose_change_locked: float = float("nan")
 
     @property
     def error(self) -> float:
@@ -181,6 +184,7 @@ def held_speeds(
                 skating_locked=foot_skating(locked),
                 modulation=speed_modulation(tail_motion),
                 confined=int(played.confined[b]),
+                pose_change_locked=largest_pose_change(locked),
             )
         )
     return out

@@ -235,6 +235,8 @@ class GaitChange:
     off_manifold: int
     skating: float
     skating_locked: float = float("nan")  # the same 2 s with the feet locked (features.footlock)
+    # their largest frame-to-frame joint move relative to the root with the feet locked (m)
+    pose_change_locked: float = float("nan")
 
 
 def gait_changes(
@@ -265,7 +267,17 @@ def gait_changes(
         end = min(a + round(2 * fps), motion.n_frames)
         off = int(syn.off_manifold[0, a : a + k].sum())
         part, part_locked = motion.slice(a, end), locked.slice(a, end)
-        out.append(GaitChange(v0, v1, settle, off, foot_skating(part), foot_skating(part_locked)))
+        out.append(
+            GaitChange(
+                v0,
+                v1,
+                settle,
+                off,
+                foot_skating(part),
+                foot_skating(part_locked),
+                largest_pose_change(part_locked),
+            )
+        )
     assert syn.speed_command is not None
     return out, syn.speed_command[0], speed
 

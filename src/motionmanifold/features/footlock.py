@@ -29,15 +29,22 @@ Per foot (its ankle and toe, ``contacts.CMU_FEET``), frame by frame:
    again where it had slid to). A lock that the leg would have to stretch more than ``max_shift``
    to keep is let go.
 3. Release: after a lock ends, the ankle's correction fades out linearly over ``blend`` seconds.
-4. IK: the knee bends so the hip-ankle distance is the hip-target distance (clamped to what the
-   thigh and shin reach), then the leg swings about the hip onto the target; the foot keeps its
-   world orientation, so the toe follows the ankle. Only the hip's and the knee's local rotations
-   and the foot's change.
+4. IK: the knee bends about its own flexion axis (``knee_axis``: a CMU knee has one degree of
+   freedom) so the hip-ankle distance is the hip-target distance, then the leg swings about the
+   hip onto the target; the foot keeps its world orientation, so the toe follows the ankle. A
+   target further from the hip than the pose's ankle is eased towards the leg's full length
+   (``eased_target``), never clamped straight. Only the hip's and the knee's local rotations and
+   the foot's change. Bent in the pose's own bending plane, whose normal flips side as a leg
+   passes straight, a locked knee bent backwards for a frame (subject 07's held speeds: a joint
+   moving 0.16-0.38 m in a frame, against 0.08 unlocked); clamped at full reach and let in again,
+   it snapped straight and back (subject 16's walk -> run, 0.19 m against 0.09).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -63,7 +70,21 @@ class FootLockConfig:
     # before its lock is let go: a synthesized stance foot's speed spikes for 1-3 frames, and
     # letting go there re-locked it where it had slid to
     hold: float = 0.05
-    max_shift: float = 0.25  # m the ankle may be moved from its pose; beyond it the lock is let go
+    # m the ankle may be moved from its pose; beyond it the lock is let go. A synthesized stance
+    # foot slides 15-30 cm from where it touched down. Measured with the knee axis and the eased
+    # target (subject 07's 38 held speeds within the real trials' most skating; 14 of them, the
+    # largest joint move in a frame, real trials' most 0.080 m; subject 16's walk -> run, the 2 s
+    # after, against the real runs' most 0.66): 0.25 m 34/38, 0.102 m, 0.69; 0.30 m 0.107 m,
+    # 0.66; 0.35 m 35/38, 0.113 m, 0.64; 0.40 m 0.117 m, 0.64. A longer lock plants more of the
+    # stance, and its release fades a larger correction out (over ``blend``)
+    max_shift: float = 0.35
+    # ease the leg's extension (see eased_target): a lock that pulls a leg straight and lets go
+    # snapped its knee from 180 to 141 degrees in a frame (subject 16's walk -> run, the shin's
+    # joint 0.19 m in a frame against 0.09 unlocked); False: the target as it is, clamped at reach
+    ease: bool = True
+    # bend each knee about its own flexion axis (knee_axis, two_bone_ik's ``flexion``), not in
+    # the pose's bending plane, which flips as a leg passes straight; False: the plane
+    knee_axis: bool = True
     stance_quantile: float = 0.1
     plane_band: float = 0.03  # m, as in ContactConfig
 
@@ -77,22 +98,6 @@ class FootLockConfig:
             and self.max_shift > 0
         ):
             raise MotionManifoldError(f"foot lock thresholds must be positive, got {self}")
-
-
-@dataclass(frozen=True)
-class Ground:
-    """The ground plane y = a x + b z + c and each foot joint's stance height above it (m)."""
-
-    plane: tuple[float, float, float]
-    levels: dict[int, float]
-
-    @classmethod
-    def of(cls, positions: Array, joints: list[int], fps: float, config: FootLockConfig) -> Ground:
-        """Fitted to world joint positions (N, J, 3), as features.contacts fits it."""
-        speed = horizontal_speed(positions, fps)
-        plane = ground_plane(positions, joints, speed, ContactConfig().speed_threshold, config.plane_band)
-        height = heights_above(positions, plane)
-        return cls(plane, {j: float(np.quantile(height[:, j], config.stance_quantile)) for j in joints})
 
 
 @dataclass(frozen=True)
@@ -121,6 +126,43 @@ def leg_chains(motion: Motion) -> list[LegChain]:
     return out
 
 
+@dataclass(frozen=True)
+class Ground:
+    """The ground plane y = a x + b z + c, each foot joint's stance height above it (m), and each
+    leg's knee flexion axis in the knee's frame (by the leg's ankle joint; see :func:`knee_axis`):
+    what foot locking takes from the whole motion unless given, so that, given them, a frame
+    depends on the frames before it only."""
+
+    plane: tuple[float, float, float]
+    levels: dict[int, float]
+    knees: dict[int, Array] = field(default_factory=dict)
+
+    @classmethod
+    def of(
+        cls,
+        positions: Array,
+        joints: list[int],
+        fps: float,
+        config: FootLockConfig,
+        world: Array | None = None,
+        chains: Sequence[LegChain] = (),
+    ) -> Ground:
+        """Fitted to world joint positions (N, J, 3), as features.contacts fits it; the knee axes
+        of ``chains`` from the world rotations ``world`` (N, J, 3, 3) where given (a knee with
+        none, or never bent, bends in the pose's plane)."""
+        speed = horizontal_speed(positions, fps)
+        plane = ground_plane(positions, joints, speed, ContactConfig().speed_threshold, config.plane_band)
+        height = heights_above(positions, plane)
+        knees = {}
+        for c in chains:
+            axis = None if world is None else knee_axis(positions, world, c)
+            if axis is not None:
+                knees[c.ankle] = axis
+        return cls(
+            plane, {j: float(np.quantile(height[:, j], config.stance_quantile)) for j in joints}, knees
+        )
+
+
 def _rotation(axis: Array, angle: float) -> Array:
     """Rotation matrix about a unit axis (Rodrigues)."""
     x, y, z = axis
@@ -137,19 +179,73 @@ def _angle(u: Array, v: Array) -> float:
     return float(np.arccos(np.clip(np.dot(u, v) / (np.linalg.norm(u) * np.linalg.norm(v)), -1.0, 1.0)))
 
 
+def eased_target(hip: Array, ankle: Array, target: Array, length: float) -> Array:
+    """The IK target for a leg of full ``length`` (thigh + shin) whose pose has its ankle at
+    ``ankle``: ``target`` where it is no further from the hip than the pose's ankle; beyond, its
+    distance eased from the pose's towards full length (never reached), with slope 1 where it
+    starts, so that a small correction stays small. The knee's angle changes without bound per
+    unit of reach near full extension: a target clamped at reach for some frames and then let in
+    again turns the knee through tens of degrees in one frame; eased, it bends and unbends
+    smoothly, and the foot falls a little short of a far lock instead."""
+    natural = float(np.linalg.norm(ankle - hip))
+    offset = target - hip
+    wanted = float(np.linalg.norm(offset))
+    room = length - natural
+    if wanted <= natural or room <= 1e-9 or wanted < 1e-12:
+        return target
+    reach = natural + room * (1.0 - math.exp(-(wanted - natural) / room))
+    return np.asarray(hip + offset * (reach / wanted), dtype=np.float64)
+
+
+def knee_axis(positions: Array, world: Array, chain: LegChain, straight: float = 160.0) -> Array | None:
+    """The knee's flexion axis in its own frame (unit), from the frames (N of world joint positions
+    (N, J, 3) and world rotations (N, J, 3, 3)) in which it bends more than to ``straight``
+    degrees: the median of their bending planes' normals (hip - knee) x (ankle - knee), each in
+    the knee's frame. A knee with one degree of freedom (CMU's) has one, the same to the digit in
+    every frame of subjects 07 and 16; None where no frame bends the knee."""
+    u = positions[:, chain.hip] - positions[:, chain.knee]
+    v = positions[:, chain.ankle] - positions[:, chain.knee]
+    n = np.cross(u, v)
+    cos = (u * v).sum(axis=1) / (np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1) + 1e-12)
+    bent = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))) < straight
+    if not bent.any():
+        return None
+    n = n[bent] / np.linalg.norm(n[bent], axis=1, keepdims=True)
+    local = np.einsum("nji,nj->ni", world[bent, chain.knee], n)  # R^T n, in the knee's frame
+    return _unit(np.median(local, axis=0))
+
+
 def two_bone_ik(
-    hip: Array, knee: Array, ankle: Array, target: Array, g_hip: Array, g_knee: Array
+    hip: Array,
+    knee: Array,
+    ankle: Array,
+    target: Array,
+    g_hip: Array,
+    g_knee: Array,
+    flexion: Array | None = None,
 ) -> tuple[Array, Array]:
     """New world rotations of the hip and knee joints that put the ankle on ``target`` (or as near
-    as the two bones reach), keeping the knee in its current bending plane."""
+    as the two bones reach). The knee bends about ``flexion`` (its world flexion axis, unit, e.g.
+    from :func:`knee_axis`), its angle measured about that axis, so that a knee nearly straight or
+    a little overextended in the pose still bends the way a knee does; without it, in its current
+    bending plane, whose normal flips side as the leg passes straight (a knee bent backwards: the
+    shin's joint 0.2-0.4 m in one frame on subject 07's locked walks)."""
     a, b = float(np.linalg.norm(knee - hip)), float(np.linalg.norm(ankle - knee))
     reach = float(np.clip(np.linalg.norm(target - hip), abs(a - b) + 1e-6, (a + b) * (1 - 1e-6)))
     # 1. the knee: interior angle from the law of cosines
     want = float(np.arccos(np.clip((a * a + b * b - reach * reach) / (2 * a * b), -1.0, 1.0)))
-    normal = _unit(np.cross(hip - knee, ankle - knee))
-    if normal is None:  # a straight leg has no bending plane: bend it the way the thigh faces
-        normal = _unit(np.cross(knee - hip, g_hip @ np.array([1.0, 0.0, 0.0])))
-    r_knee = np.eye(3) if normal is None else _rotation(normal, want - _angle(hip - knee, ankle - knee))
+    u, v = hip - knee, ankle - knee
+    if flexion is not None:
+        # the angle from the thigh to the shin about the axis, in [0, 2 pi): past pi overextended
+        now = math.atan2(float(np.dot(np.cross(u, v), flexion)), float(np.dot(u, v))) % (2 * math.pi)
+        normal: Array | None = flexion
+        turn = want - now
+    else:
+        normal = _unit(np.cross(u, v))
+        if normal is None:  # a straight leg has no bending plane: bend it the way the thigh faces
+            normal = _unit(np.cross(knee - hip, g_hip @ np.array([1.0, 0.0, 0.0])))
+        turn = want - _angle(u, v)
+    r_knee = np.eye(3) if normal is None else _rotation(normal, turn)
     new_ankle = knee + r_knee @ (ankle - knee)
     g_knee = r_knee @ g_knee
     # 2. the whole leg about the hip, onto the target
@@ -171,7 +267,8 @@ def foot_lock(
     sk = motion.skeleton
     pos, world = forward_kinematics(sk.parents, sk.offsets, motion.rotations, motion.root_positions)
     feet = sorted({j for c in chains for j in (c.ankle, c.toe)})
-    ground = Ground.of(pos, feet, motion.fps, config) if ground is None else ground
+    if ground is None:
+        ground = Ground.of(pos, feet, motion.fps, config, world if config.knee_axis else None, chains)
     height = heights_above(pos, ground.plane)
     level = ground.levels
     vel = horizontal_speed(pos, motion.fps)
@@ -179,6 +276,13 @@ def foot_lock(
     fade = max(1, round(config.blend * motion.fps))
     hold = round(config.hold * motion.fps)
     rotations = motion.rotations.copy()
+    # each leg's full length, thigh + shin (by its ankle), what eased_target eases towards
+    lengths = {
+        c.ankle: float(np.linalg.norm(sk.offsets[c.knee]) + np.linalg.norm(sk.offsets[c.ankle]))
+        for c in chains
+    }
+    # each knee's flexion axis in its frame (config.knee_axis), None: bend in the pose's plane
+    axes = {c.ankle: ground.knees.get(c.ankle) if config.knee_axis else None for c in chains}
     for c in chains:
         lock: Array | None = None  # the locked joint's ground point (x, z)
         on_toe = False
@@ -217,9 +321,18 @@ def foot_lock(
                 since += 1
             if np.linalg.norm(target - ankle) < 1e-9:
                 continue
+            if config.ease:
+                target = eased_target(pos[t, c.hip], ankle, target, lengths[c.ankle])
             parent = world[t, sk.parents[c.hip]]
+            axis = axes[c.ankle]
             g_hip, g_knee = two_bone_ik(
-                pos[t, c.hip], pos[t, c.knee], ankle, target, world[t, c.hip], world[t, c.knee]
+                pos[t, c.hip],
+                pos[t, c.knee],
+                ankle,
+                target,
+                world[t, c.hip],
+                world[t, c.knee],
+                None if axis is None else world[t, c.knee] @ axis,
             )
             rotations[t, c.hip] = parent.T @ g_hip
             rotations[t, c.knee] = g_hip.T @ g_knee

@@ -353,8 +353,9 @@ def test_a_confined_crowd_keeps_its_variance_within_the_bound_and_joins_only_its
 
 def test_a_gated_crowd_walks_as_an_ungated_one_and_joins_only_its_like(run: mm.Run) -> None:
     """pose_gate= and joint_gate= (control/gate.py): the tracking recipe's defaults are 1; the
-    root and the latent path are those without them; crowds of different gates do not join; bad
-    values are refused."""
+    root's motion (its ground position, its heading) and the latent path are those without them
+    (its height is a pose column, which the pose gate holds back with the rest of the body);
+    crowds of different gates do not join; bad values are refused."""
     gated, free = (run.controller(starts=["07_12@0.3"], pose_gate=g) for g in (None, 0))
     assert gated.driver.pose_gate == 1.0 and free.driver.pose_gate == 0.0
     assert gated.driver.joint_gate == 1.0
@@ -364,7 +365,8 @@ def test_a_gated_crowd_walks_as_an_ungated_one_and_joins_only_its_like(run: mm.R
     free.set_speed(1.5)
     for _ in range(30):
         a, b = gated.step(), free.step()
-        np.testing.assert_array_equal(a.root, b.root)
+        np.testing.assert_array_equal(a.root[:, [0, 2]], b.root[:, [0, 2]])
+        np.testing.assert_array_equal(a.heading, b.heading)
         np.testing.assert_array_equal(a.latent, b.latent)
     gated.add(["07_04"])  # added characters take the crowd's gate
     assert gated.driver.pose_gate == 1.0

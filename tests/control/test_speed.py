@@ -635,7 +635,9 @@ def test_a_stalled_gait_is_pulled_along_one_trials_path_until_it_walks_again(
     pull, by stall_pull, to a row of one of the two bracketing trials (on its path, not a blend of
     two rows), and no warp; once it walks again, the warp and no stall pull."""
     ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
-    driver = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], speed=SpeedConfig(stall_pull=0.5))
+    driver = Driver(
+        ctx, ctx.history(Start("07_04", 0.3))[None], speed=SpeedConfig(stall_pull=0.5, stall_ramp=0.0)
+    )
     moved = np.zeros(1)
     monkeypatch.setattr(driver.span, "moved", lambda: moved)
     seen = _warp_spy(driver, monkeypatch)
@@ -660,6 +662,45 @@ def test_a_stalled_gait_is_pulled_along_one_trials_path_until_it_walks_again(
     assert float(pull[1][0]) == pytest.approx(1.0 - driver.rate[0], abs=1e-6)
     with pytest.raises(MotionManifoldError, match="stall pull"):
         SpeedConfig(stall_pull=1.5)
+
+
+def test_a_gait_that_stays_stalled_is_pulled_harder_until_it_walks_again(
+    trained: TrainedDynamics, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """SpeedConfig.stall_ramp: the stall pull of a gait that stays stalled grows from stall_pull to
+    1 over stall_ramp seconds (its state then the lead trial's next row), and starts over once it
+    has walked again."""
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    fps = ctx.latent.frames.fps
+    steps = 6
+    speed = SpeedConfig(stall_pull=0.5, stall_ramp=steps / fps)
+    driver = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], speed=speed)
+    moved = np.zeros(1)
+    monkeypatch.setattr(driver.span, "moved", lambda: moved)
+    seen = _warp_spy(driver, monkeypatch)
+    lo, hi = ctx.speeds.low, ctx.speeds.high
+    driver.command(0, SpeedCommand(SpeedTarget.hold(0.5 * (lo + hi)), "middle"))
+
+    def gains(n: int) -> list[float]:
+        out = []
+        for _ in range(n):
+            driver.step()
+            pull = seen[-1][1]
+            assert pull is not None
+            out.append(float(pull[1][0]))
+        return out
+
+    ramp = [0.5 + 0.5 * min(k / steps, 1.0) for k in range(1, steps + 3)]
+    np.testing.assert_allclose(gains(steps + 2), ramp, atol=1e-6)  # up to 1, and held there
+    rows = ctx.track_X.double()
+    assert float(torch.cdist(seen[-1][1][0][:1].double(), rows)[0].min()) < 1e-6  # the data's next row
+    moved[:] = 1e3  # it walks again: the warp's pull alone
+    driver.step()
+    assert float(seen[-1][1][1][0]) == pytest.approx(1.0 - driver.rate[0], abs=1e-6)
+    moved[:] = 0.0  # stalled again: from stall_pull once more
+    np.testing.assert_allclose(gains(2), ramp[:2], atol=1e-6)
+    with pytest.raises(MotionManifoldError, match=r"stall ramp must be >= 0 s, got -1"):
+        SpeedConfig(stall_ramp=-1.0)
 
 
 def _step_warped_towards(

@@ -116,6 +116,7 @@ class Driver:
         "_cruise",
         "_turn_row",
         "_stall",
+        "_stalled",
         "_stall_row",
         "_lead",
         "kept_speed",
@@ -223,6 +224,7 @@ class Driver:
         self.turning = np.full(B, -1, dtype=np.int64)  # the trial it turns (or stops) with, -1: none
         self._turn_row = np.full(B, -1, dtype=np.int64)  # the last row of its turn window, -1: none yet
         self._stall = np.zeros(B, dtype=np.int64)  # steps that row has not moved on
+        self._stalled = np.zeros(B, dtype=np.int64)  # steps a speed-commanded gait has been stalled
         # the row a character stalled on a turning trial's track was last pulled to, -1: none
         self._stall_row = np.full(B, -1, dtype=np.int64)
         # HeadingConfig.data_pose and data_yaw: the training frames' poses (standardized), and
@@ -1064,8 +1066,14 @@ class Driver:
         blend = self.governor.blend_speed(chars, command, walked, warping)
         gains = np.maximum(self.speed.pull, self.governor.top_pull(blend, command, walked))
         rate = np.where(warping & (gains == 0), self.governor.rate(command, walked), 1.0)
-        # a stalled gait (not walking) is pulled along the data's path until it walks again
-        gains = np.where(walking, gains, np.maximum(gains, self.speed.stall_pull))
+        # a stalled gait (not walking) is pulled along the data's path until it walks again, the
+        # harder the longer it stays stalled (SpeedConfig.stall_ramp)
+        self._stalled[chars] = np.where(walking, 0, self._stalled[chars] + 1)
+        stall = np.full(len(chars), self.speed.stall_pull)
+        if self.speed.stall_ramp > 0 and self.speed.stall_pull > 0:  # stall_pull 0: no stall pull at all
+            grown = self._stalled[chars] / (self.speed.stall_ramp * self.ctx.latent.frames.fps)
+            stall = stall + (1.0 - stall) * np.minimum(grown, 1.0)
+        gains = np.where(walking, gains, np.maximum(gains, stall))
         self.blend_speed[chars] = blend
         slow, fast, w = ctx.speeds.bracket(blend)
         if self.speed.blend == "nearest":

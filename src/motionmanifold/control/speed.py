@@ -134,6 +134,19 @@ class SpeedConfig:
     # row further each stalled step (held styles within 10%: 40 and 39 of 44 on two models against
     # 30 and 33; bench_turning.py)
     stall_pull: float = 0.5
+    # seconds over which a speed-commanded gait that stays stalled has its stall pull raised from
+    # stall_pull to 1 (its state then the lead trial's next row: the data played until the gait
+    # walks again); 0: stall_pull always (and none where stall_pull is 0). Beyond the paper. On
+    # subject 07 two held speeds shuffled on a stalled gait under stall_pull alone (07_04 at 0.95
+    # m/s and 07_12 at 1.05, where the state circled between two points for 18 s, its root
+    # gliding on at the command): stride 0.83 and 0.72 m at 138 and 176 steps/min, skating 0.97
+    # and 0.64; with the ramp 07_04 walks 1.41 m strides at 81, skating 0.45, and 07_12 0.87 m
+    # at 144. Over the 38 held speeds with 1 s: stride and cadence within 10% for 36 against 35,
+    # the locked feet within the real trials' most skating 38 against 35, unlocked at most 0.845
+    # against 0.972 (0.5 s: 35 and 37 of 38). On subject 16 (held straight trials are held as
+    # speeds there) held styles 41 of 44 against 42 (16_32 at +10.6% against +8.9%), the
+    # sequence's jog skating 0.67 against 0.80; bench_speed.py --also stall_ramp=0
+    stall_ramp: float = 1.0
     # the same warp for a character under default control ("own": the network's own gait, under
     # the tracking recipe), towards the speed of the gait it last followed: its start trial's,
     # the trial or speed it was last commanded (Driver.kept_speed), within 1 +- own_warp; 0 is
@@ -190,6 +203,8 @@ class SpeedConfig:
             raise MotionManifoldError(f"speed top pull must be in [0, 1], got {self.top_pull}")
         if not 0.0 <= self.stall_pull <= 1.0:
             raise MotionManifoldError(f"speed stall pull must be in [0, 1], got {self.stall_pull}")
+        if not (math.isfinite(self.stall_ramp) and self.stall_ramp >= 0):
+            raise MotionManifoldError(f"speed stall ramp must be >= 0 s, got {self.stall_ramp}")
         if not (math.isfinite(self.pace) and 0.0 <= self.pace <= 1.0):
             raise MotionManifoldError(f"speed pace (--pace) must be in [0, 1], got {self.pace:g}")
         if not (math.isfinite(self.cadence) and 0.0 <= self.cadence <= 100.0):

@@ -699,6 +699,11 @@ def test_a_gait_that_stays_stalled_is_pulled_harder_until_it_walks_again(
     assert float(seen[-1][1][1][0]) == pytest.approx(1.0 - driver.rate[0], abs=1e-6)
     moved[:] = 0.0  # stalled again: from stall_pull once more
     np.testing.assert_allclose(gains(2), ramp[:2], atol=1e-6)
+    # a new speed command after other control starts its own count, stalled or not before
+    driver.command(0, TrackCommand(0, ctx.track_names[0]))
+    driver.step()
+    driver.command(0, SpeedCommand(SpeedTarget.hold(0.5 * (lo + hi)), "middle again"))
+    np.testing.assert_allclose(gains(1), ramp[:1], atol=1e-6)
     with pytest.raises(MotionManifoldError, match=r"stall ramp must be >= 0 s, got -1"):
         SpeedConfig(stall_ramp=-1.0)
 

@@ -429,6 +429,7 @@ class Driver:
                 self.governor.command(b, speed.at(0), speed.end, fresh)
         if fresh:
             self._lead[b] = -1
+            self._stalled[b] = 0  # a stall under an earlier speed command is not this one's
         if isinstance(cmd, HeadingCommand):
             if speed is None:  # the speed walked now, within the range speed control can hold
                 walked = float(self.walked.mean()[b])

@@ -215,6 +215,11 @@ def test_a_ramp_carries_the_governor_along_within_a_gait_and_starts_it_afresh_ac
     # a walk's ramp from 1.0 to 1.6: carried along, and the integral belongs to 1.6 after it
     assert not gov.command(0, 1.0, 1.6, fresh=False) and gov.offset[0] == 0.2 and gov.started_at[0] == 1.6
     assert not gov.command(0, 1.5, 1.5, fresh=False)  # a hold within 15% of 1.6 (not of 1.0)
+    # a command given partway through a ramp goes by the speed the ramp has reached
+    gov.command(0, 1.5, 0.9, fresh=False)  # ramping down from 1.5 to 0.9 ...
+    assert not gov.command(0, 1.2, 1.2, fresh=False, reached=1.2)  # ... held where it is: 1.2
+    assert gov.offset[0] == 0.2 and gov.started_at[0] == 1.2
+    gov.command(0, 1.2, 1.6, fresh=False)
     assert gov.command(0, 1.0, 1.0, fresh=False)  # a jump back to 1.0 (38% from 1.6) resets
     # a ramp that starts away from the speed its integral belongs to is a jump first
     gov.offset[0] = 0.2
@@ -444,10 +449,23 @@ def test_a_ramp_given_again_starts_again_and_the_governor_resets_from_other_cont
     # one that starts away from it is a jump
     driver.command(0, SpeedCommand(SpeedTarget(now, round(now * 1.3, 3), 20), "ramp"))
     assert driver.governor.offset[0] == before
+    for _ in range(25):  # the ramp done: the integral belongs to its end now
+        driver.step()
+    before = float(driver.governor.offset[0])
     driver.command(0, SpeedCommand(SpeedTarget(round(now * 1.3, 3), now, 20), "ramp back"))
-    assert driver.governor.offset[0] == before  # it belongs to the first ramp's end now
+    assert driver.governor.offset[0] == before
     driver.command(0, SpeedCommand(SpeedTarget(lo, b, 20), "jump and ramp"))
     assert lo < now / 1.15 and driver.governor.offset[0] == 0.0
+    for _ in range(30):
+        driver.step()
+    # held partway through a ramp, at the speed it has reached: the integral carries on
+    driver.command(0, SpeedCommand(SpeedTarget(b, lo, 20), "ramp down"))
+    for _ in range(10):
+        driver.step()
+    here, before = driver.commanded_speed(0), float(driver.governor.offset[0])
+    assert lo < here < b and before != 0.0 and b > 1.15 * here
+    driver.command(0, SpeedCommand(SpeedTarget.hold(round(here, 3)), "here"))
+    assert driver.governor.offset[0] == before
     driver.step()
     # reset_beyond=0: speed to speed always carries the integral on
     keep = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], speed=SpeedConfig(gap=False, reset_beyond=0))

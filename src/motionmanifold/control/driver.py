@@ -423,10 +423,19 @@ class Driver:
         )
         if fresh or speed is not None:
             # the governor's integral starts afresh after other control, or on a change of gait
+            # a ramp it replaces took the integral as far as its speed now
+            was = (
+                old.target.speed
+                if isinstance(old, HeadingCommand)
+                else old.target
+                if isinstance(old, SpeedCommand)
+                else None
+            )
+            reached = self.commanded_speed(b) if was is not None and was.ramp > 0 else np.nan
             if speed is None:
                 self.governor.command(b, np.nan, np.nan, fresh)
             else:
-                self.governor.command(b, speed.at(0), speed.end, fresh)
+                self.governor.command(b, speed.at(0), speed.end, fresh, reached)
         if fresh:
             self._lead[b] = -1
             self._stalled[b] = 0  # a stall under an earlier speed command is not this one's

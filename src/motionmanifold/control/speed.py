@@ -135,8 +135,9 @@ class SpeedConfig:
     # 30 and 33; bench_turning.py)
     stall_pull: float = 0.5
     # seconds over which a speed-commanded gait that stays stalled has its stall pull raised from
-    # stall_pull to 1 (its state then the lead trial's next row: the data played until the gait
-    # walks again); 0: stall_pull always (and none where stall_pull is 0). Beyond the paper. On
+    # stall_pull to 1, by (1 - stall_pull) / (stall_ramp x fps) each stalled step from the first
+    # (its state then the lead trial's next row: the data played until the gait walks again); 0:
+    # stall_pull always (and none where stall_pull is 0). Beyond the paper. On
     # subject 07 two held speeds shuffled on a stalled gait under stall_pull alone (07_04 at 0.95
     # m/s and 07_12 at 1.05, where the state circled between two points for 18 s, its root
     # gliding on at the command): stride 0.83 and 0.72 m at 138 and 176 steps/min, skating 0.97
@@ -174,8 +175,9 @@ class SpeedConfig:
     cadence: float = 1.0
     cadence_window: float = 1.0  # seconds of gait phase the cadence governor's stride rate is over
     # beyond the paper: a new speed command that jumps more than this ratio (1 + reset_beyond,
-    # either way) from the speed the governor's integral belongs to (where it last started, or a
-    # ramp's end), or a ramp that changes gait (across SpeedConfig.gap's gap: walk <-> run),
+    # either way) from the speed the governor's integral belongs to (where it last started, or
+    # as far as a ramp has taken it since), or one that changes gait (across SpeedConfig.gap's
+    # gap: walk <-> run, a ramp's end too),
     # starts the integral from 0 again, as a first speed command does (SpeedGovernor.command).
     # The offset it held belonged to the gait it leaves: run -> walk on subject 16 (3 -> 1 m/s)
     # carried a run's +0.35 m/s into the walk, which followed the 1.29 m/s trial slowed at the
@@ -499,17 +501,21 @@ class SpeedGovernor:
         """The integral of these characters starts from 0 (its last start by a command is kept)."""
         self.offset[chars] = 0.0
 
-    def command(self, b: int, start: float, end: float, fresh: bool) -> bool:
+    def command(self, b: int, start: float, end: float, fresh: bool, reached: float = math.nan) -> bool:
         """A new speed command for character ``b`` from ``start`` to ``end`` m/s (equal for a held
-        speed; a ramp's ends otherwise); ``fresh``: after another kind of control (or none).
-        Whether the integral starts from 0 (SpeedConfig.reset_beyond): where ``fresh``; where the
-        command jumps, its start more than reset_beyond either way from the speed the integral
-        belongs to (against that speed, not the last command's, so that a slider moved in small
-        steps resets it once the steps add up, down as well as up); and where a ramp changes gait
-        (SpeedMap.gait: across a gap the warp cannot bridge, subject 16's walk <-> run). Within a
-        gait the integral follows a ramp, and then belongs to its end: reset at a ramp's start
-        instead, subject 07's 1.8 -> 1.0 m/s ramp missed its aim (RMS 0.110 m/s against
-        0.077-0.086; bench_speed.py)."""
+        speed; a ramp's ends otherwise); ``fresh``: after another kind of control (or none);
+        ``reached``: where the command it replaces was a ramp, the speed that ramp had reached (the
+        integral followed it that far), else NaN. Whether the integral starts from 0
+        (SpeedConfig.reset_beyond): where ``fresh``; where the command jumps, its start more than
+        reset_beyond either way from the speed the integral belongs to (against that speed, not
+        the last command's, so that a slider moved in small steps resets it once the steps add up,
+        down as well as up); and where it changes gait (its end across a gap the warp cannot
+        bridge from that speed, SpeedMap.gait: subject 16's walk <-> run), a ramp as well as a
+        held speed. Within a gait the integral follows a ramp, and belongs to the speed the ramp
+        has reached: reset at a ramp's start instead, subject 07's 1.8 -> 1.0 m/s ramp missed its
+        aim (RMS 0.110 m/s against 0.077-0.086; bench_speed.py)."""
+        if not fresh and math.isfinite(reached):
+            self.started_at[b] = reached
         ref, rb = float(self.started_at[b]), self.cfg.reset_beyond
         known = math.isfinite(ref)
         jump = rb > 0 and (not known or max(ref, start) > (1.0 + rb) * min(ref, start))

@@ -186,7 +186,10 @@ def eased_target(hip: Array, ankle: Array, target: Array, length: float) -> Arra
     starts, so that a small correction stays small. The knee's angle changes without bound per
     unit of reach near full extension: a target clamped at reach for some frames and then let in
     again turns the knee through tens of degrees in one frame; eased, it bends and unbends
-    smoothly, and the foot falls a little short of a far lock instead."""
+    smoothly, and the foot falls a little short of a far lock instead (also of one a bent leg
+    could reach: eased only within the last 6% or 10% of the leg's length instead, subject 07's
+    locked walks were the same, subject 16's walk -> run skated 0.62 / 0.64 against 0.65 and
+    moved a joint 0.157 / 0.144 m in a frame against 0.144)."""
     natural = float(np.linalg.norm(ankle - hip))
     offset = target - hip
     wanted = float(np.linalg.norm(offset))
@@ -259,8 +262,9 @@ def foot_lock(
     motion: Motion, config: FootLockConfig = FootLockConfig(), ground: Ground | None = None
 ) -> Motion:
     """The motion with its standing feet locked (see the module docstring); same root, same
-    skeleton, same frames. ``ground``: the floor and stance levels (default: fitted to this
-    motion)."""
+    skeleton, same frames. ``ground``: the floor, the stance levels and the knee axes (default:
+    fitted to this motion; a knee the ground has no axis for bends in the pose's own plane, as
+    with ``knee_axis=False``: give ``Ground.of`` the world rotations and the legs)."""
     chains = leg_chains(motion)
     if not chains or motion.n_frames < 2:
         return motion

@@ -193,9 +193,10 @@ def main() -> None:
     ctx = SynthesisContext.for_trained(trained)
     frames = ctx.latent.frames
     real = RealGait.of(ctx)
-    real_jerk = [mean_jerk(frames.decode_trial(n)) for n in frames.names]
-    real_modulation = [speed_modulation(frames.decode_trial(n)) for n in frames.names]
-    real_moves = [largest_pose_change(frames.decode_trial(n)) for n in frames.names]
+    trials = [frames.decode_trial(n) for n in frames.names]
+    real_jerk = [mean_jerk(m) for m in trials]
+    real_modulation = [speed_modulation(m) for m in trials]
+    real_moves = [largest_pose_change(m) for m in trials]
     starts = [parse_start(s) for s in args.starts]
     print(
         f"{args.run}: {args.variant}, {args.recipe} recipe; "

@@ -240,9 +240,10 @@ def main() -> None:
     changes, _, _ = gait_changes(ctx, config)
     f = ctx.latent.frames
     runs = [k for k in of_kind(ctx.styles, (STRAIGHT,)) if ctx.styles[k].speed > 2.0]
-    real_skating = [foot_skating(f.decode_trial(f.names[k])) for k in runs]
+    run_trials = [f.decode_trial(f.names[k]) for k in runs]
+    real_skating = [foot_skating(m) for m in run_trials]
     top = max(real_skating) if real_skating else float("nan")
-    run_moves = [largest_pose_change(f.decode_trial(f.names[k])) for k in runs]
+    run_moves = [largest_pose_change(m) for m in run_trials]
     print(
         f"\ngait changes (real straight runs' skating: {', '.join(f'{v:.2f}' for v in real_skating)}; "
         f"their largest joint move {max(run_moves, default=float('nan')):.3f} m):"

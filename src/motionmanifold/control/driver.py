@@ -106,6 +106,15 @@ def _shifted(frame: Frame, chars: NDArray[np.int64], offset: Array) -> Frame:
     return Frame(frame.latent, pose)
 
 
+def _speed_target(cmd: Command) -> SpeedTarget | None:
+    """The speed a command commands (a speed command's, a heading command's if it has one)."""
+    if isinstance(cmd, SpeedCommand):
+        return cmd.target
+    if isinstance(cmd, HeadingCommand):
+        return cmd.target.speed
+    return None
+
+
 class Driver:
     # per-character state arrays (B,) that take and extend carry as they are
     _PER_CHARACTER = (
@@ -406,14 +415,13 @@ class Driver:
             raise MotionManifoldError(
                 f"a latent point needs {self.ctx.latent.dim} values, got {len(cmd.point)}"
             )
-        speed = cmd.target if isinstance(cmd, SpeedCommand) else None
+        speed = _speed_target(cmd)
         if isinstance(cmd, StopCommand) and not of_kind(self.ctx.styles, (STOP,)):
             raise MotionManifoldError(
                 f"{cmd.label}: no training trial stops, so there is no stop to follow "
                 "(e.g. CMU subject 16 has four)"
             )
         if isinstance(cmd, HeadingCommand):
-            speed = cmd.target.speed
             self._check_turns(cmd)
         if speed is not None:
             for v in {speed.start, speed.end}:
@@ -424,13 +432,7 @@ class Driver:
         if fresh or speed is not None:
             # the governor's integral starts afresh after other control, or on a change of gait
             # a ramp it replaces took the integral as far as its speed now
-            was = (
-                old.target.speed
-                if isinstance(old, HeadingCommand)
-                else old.target
-                if isinstance(old, SpeedCommand)
-                else None
-            )
+            was = _speed_target(old)
             reached = self.commanded_speed(b) if was is not None and was.ramp > 0 else np.nan
             if speed is None:
                 self.governor.command(b, np.nan, np.nan, fresh)

@@ -45,7 +45,7 @@ from .devices import check_device
 from .dynamics.run import load_trained
 from .errors import MotionManifoldError
 from .features.footlock import foot_lock as lock_feet
-from .features.pose import HEIGHT, ROOT_COLUMNS, RootStart, advance_root, pose_rotations
+from .features.pose import ROOT_COLUMNS, RootStart, pose_rotations, world_root
 from .mocap.bvh import write_bvh
 from .mocap.kinematics import forward_kinematics
 from .mocap.motion import Motion
@@ -586,16 +586,12 @@ class Crowd:
 
     def _frame(self, latent_t: torch.Tensor, pose_t: torch.Tensor) -> Frame:
         # the controller makes new tensors every step, so the frame may keep these as they are
-        stats = self._run.frames.stats
-        # on a CPU sliced as an array, not as a tensor (a torch slice costs more than this line);
-        # elsewhere the root's columns alone are copied to the host
         t = pose_t.detach()
-        pose = (t if t.device.type == "cpu" else t[:, :ROOT_SCALARS].cpu()).numpy()[:, :ROOT_SCALARS]
-        scalars = pose * stats.std[:ROOT_SCALARS] + stats.mean[:ROOT_SCALARS]  # float64
-        if self._started:  # frame 0 is the start state: decoding ignores its velocities too
-            self._xz, self._heading = advance_root(self._xz, self._heading, scalars, self._fps)
-        root = np.empty((len(scalars), 3))
-        root[:, 0], root[:, 1], root[:, 2] = self._xz[:, 0], scalars[:, HEIGHT], self._xz[:, 1]
+        # on a CPU read as an array whole (a torch slice costs more than the kernel); elsewhere
+        # the root's columns alone are copied to the host. Frame 0 is the start state: decoding
+        # ignores its velocities too
+        pose = (t if t.device.type == "cpu" else t[:, :ROOT_SCALARS].cpu()).numpy()
+        root = world_root(self._xz, self._heading, pose, self._run.frames.stats, self._fps, self._started)
         walked, commanded = self.driver.walked_speed(), self.driver.commanded_speeds()
         return Frame(root, self._heading.copy(), walked, commanded, latent_t, pose_t, self._run)
 
@@ -684,8 +680,8 @@ def _placement(
     values: Sequence[Sequence[float]] | Sequence[float], batch: int, width: int, what: str
 ) -> Array:
     """Per-character placement values as (batch, width), checked."""
-    try:
-        a = np.asarray(values, dtype=np.float64)
+    try:  # a copy: the crowd moves its positions and headings on in place
+        a = np.array(values, dtype=np.float64)
     except (TypeError, ValueError):
         a = np.zeros(0)
     if a.size != batch * width or not np.all(np.isfinite(a)):

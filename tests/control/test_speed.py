@@ -123,6 +123,24 @@ def test_walked_speed_is_the_mean_of_the_trailing_window() -> None:
     assert w.mean() == pytest.approx([3.0, 0.0])  # the last three frames only
 
 
+def test_walked_speed_mean_follows_each_frame_take_and_extend() -> None:
+    """The mean is made once a frame: asked twice it is the same, a new frame makes it anew, and
+    the windows taken or joined are counted as they are (a fresh character's NaN)."""
+    w = WalkedSpeed(batch=2, length=2)
+    w.observe(np.array([1.0, 3.0]))
+    assert w.mean() is w.mean() and w.mean() == pytest.approx([1.0, 3.0])
+    w.observe(np.array([2.0, 5.0]))
+    assert w.mean() == pytest.approx([1.5, 4.0])
+    one = w.take(np.array([1]))
+    assert one.mean() == pytest.approx([4.0])
+    one.extend(WalkedSpeed(batch=1, length=2))  # a character not yet stepped
+    got = one.mean()
+    assert got[0] == pytest.approx(4.0) and np.isnan(got[1])
+    one.observe(np.array([6.0, 1.0]))
+    assert one.mean() == pytest.approx([5.5, 1.0])
+    assert w.mean() == pytest.approx([1.5, 4.0])  # the taken copy is its own
+
+
 def plant(blend: float, walked: float, fps: float) -> float:
     """A walker that reaches 0.8 x the blend speed + 0.1 m/s with a 0.5-s lag."""
     return walked + (0.8 * blend + 0.1 - walked) / (0.5 * fps)

@@ -21,6 +21,7 @@ from motionmanifold.features.pose import (
     advance_root_numpy,
     decode,
     encode,
+    world_root,
 )
 from motionmanifold.mocap.dataset import MocapDataset
 from motionmanifold.mocap.kinematics import integrate_heading_velocities
@@ -210,3 +211,40 @@ def test_advance_root_kernel_is_the_numpy_path() -> None:
         advance_root(np.zeros((2, 2)), np.zeros(2), np.zeros((2, 3)), 60.0)
     with pytest.raises(ValueError, match="do not fit"):
         advance_root(np.zeros((2, 2)), np.zeros(3), np.zeros((2, 4)), 60.0)
+
+
+@pytest.mark.parametrize("numba", [True, False])
+def test_world_root_unstandardizes_and_advances_in_place(
+    numba: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """world_root is advance_root on the unstandardized rows (float32 or float64, strided or
+    not), moving the positions and headings on in place, or (advance=False) only reading them;
+    the kernel and the NumPy path agree. Rows that do not fit are refused."""
+    if numba and not pose_module.HAVE_NUMBA:
+        pytest.skip("numba is not installed: no kernel")
+    monkeypatch.setattr(pose_module, "HAVE_NUMBA", numba)
+    rng = np.random.default_rng(2)
+    stats = FeatureStats(rng.standard_normal(12), 0.5 + rng.random(12))
+    for B in (0, 1, 5):
+        wide = rng.standard_normal((B, 24))
+        for pose in (wide[:, :12], wide[:, ::2], wide[:, :12].astype(np.float32)):
+            xz, heading = rng.standard_normal((B, 2)), rng.standard_normal(B)
+            features = np.asarray(pose, dtype=np.float64) * stats.std + stats.mean
+            want_xz, want_heading = advance_root_numpy(xz, heading, features, 60.0)
+            before_xz, before_heading = xz.copy(), heading.copy()
+            still = world_root(xz, heading, pose, stats, 60.0, advance=False)
+            np.testing.assert_array_equal(xz, before_xz)
+            np.testing.assert_array_equal(heading, before_heading)
+            np.testing.assert_allclose(still[:, [0, 2]], xz, rtol=0, atol=0)
+            root = world_root(xz, heading, pose, stats, 60.0)
+            np.testing.assert_allclose(xz, want_xz, rtol=0, atol=1e-14)
+            np.testing.assert_allclose(heading, want_heading, rtol=0, atol=1e-15)
+            np.testing.assert_allclose(root[:, [0, 2]], xz, rtol=0, atol=0)
+            np.testing.assert_allclose(root[:, 1], features[:, HEIGHT], rtol=0, atol=1e-14)
+            np.testing.assert_allclose(still[:, 1], root[:, 1], rtol=0, atol=0)
+    with pytest.raises(ValueError, match="do not fit"):
+        world_root(np.zeros((2, 2)), np.zeros(2), np.zeros((2, 3)), stats, 60.0)
+    with pytest.raises(ValueError, match="do not fit"):
+        world_root(np.zeros((2, 2)), np.zeros(3), np.zeros((2, 12)), stats, 60.0)
+    with pytest.raises(ValueError, match="do not fit"):  # an int array cannot be moved in place
+        world_root(np.zeros((2, 2), dtype=np.int64), np.zeros(2), np.zeros((2, 12)), stats, 60.0)

@@ -372,7 +372,7 @@ class Driver:
 
     def walked_speed(self) -> Array:
         """Each character's forward speed over the trailing window (m/s, SpeedConfig.window)."""
-        return self.walked.mean()
+        return self.walked.mean().copy()
 
     def commanded_speed(self, b: int) -> float:
         """Character b's commanded speed now (m/s), NaN if it is not under a speed command."""

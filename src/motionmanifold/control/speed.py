@@ -369,6 +369,8 @@ class WalkedSpeed:
         self._sum = np.zeros(batch)
         self._slot = 0
         self._count = np.zeros(batch, dtype=np.int64)  # frames in each window (up to its length)
+        self._counted = False  # whether every window holds a frame (the mean is a plain division)
+        self._mean: Array | None = None  # the mean at the last frame, made when first asked for
 
     def observe(self, forward: Array) -> None:
         """One frame's forward root velocity (B,) in m/s, for every character."""
@@ -376,16 +378,20 @@ class WalkedSpeed:
         self._walked[self._slot] = forward
         self._slot = (self._slot + 1) % self.length
         self._count = np.minimum(self._count + 1, self.length)
+        self._counted, self._mean = True, None
         if self._slot == 0:  # once a window, the exact sum: the running one gathers rounding
             self._sum = self._walked.sum(axis=0)
 
     def mean(self) -> Array:
-        """(B,) m/s; NaN before a character's first frame."""
-        # a division where counted rather than under np.errstate (a context manager costs 10 us, and
-        # the API asks for this every frame)
-        out = np.full(self._sum.shape, np.nan)
-        np.divide(self._sum, self._count, out=out, where=self._count > 0)
-        return out
+        """(B,) m/s; NaN before a character's first frame. Made once a frame (the driver and the
+        API both ask for it): the array is shared until the next frame, to be read, not written."""
+        if self._mean is None:
+            if self._counted:
+                self._mean = self._sum / self._count
+            else:  # a division where counted (np.errstate, a context manager, costs 10 us)
+                self._mean = np.full(self._sum.shape, np.nan)
+                np.divide(self._sum, self._count, out=self._mean, where=self._count > 0)
+        return self._mean
 
     def full(self) -> NDArray[np.bool_]:
         """(B,) whether each character's window holds ``length`` frames."""
@@ -395,7 +401,7 @@ class WalkedSpeed:
         """The windows of these characters (copied)."""
         out = WalkedSpeed(len(index), self.length)
         out._walked, out._sum = self._walked[:, index].copy(), self._sum[index].copy()
-        out._slot, out._count = self._slot, self._count[index].copy()
+        out._slot, out._count, out._counted = self._slot, self._count[index].copy(), self._counted
         return out
 
     def extend(self, other: WalkedSpeed) -> None:
@@ -406,6 +412,7 @@ class WalkedSpeed:
         self._walked = np.concatenate([self._walked, theirs], axis=1)
         self._sum = np.concatenate([self._sum, other._sum])
         self._count = np.concatenate([self._count, other._count])
+        self._counted, self._mean = self._counted and other._counted, None
 
 
 def warp_rate(command: Array, walked: Array, reach: float) -> Array:

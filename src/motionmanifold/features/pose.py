@@ -151,8 +151,8 @@ def advance_root(xz: Array, heading: Array, features: Array, fps: float) -> tupl
     """One frame of :func:`decode`'s root integration for B characters at once: ground positions
     (B, 2 as x, z) and headings (B,) of the previous frame, this frame's feature rows (B, D) ->
     this frame's positions and headings (the same sums as decoding the whole sequence). A numba
-    kernel where there is numba (the public API calls this every frame: about 3 us for one
-    character, against 18 us for the NumPy path's twenty small array operations)."""
+    kernel where there is numba (about 3 us for one character, against 18 us for the NumPy path's
+    twenty small array operations; the public API's frame goes through :func:`world_root`)."""
     f = np.asarray(features, dtype=np.float64)
     # checked here, as the kernel reads without bounds checks
     if f.ndim != 2 or f.shape[1] <= YAW_RATE or np.shape(xz) != (len(f), 2) or np.shape(heading) != (len(f),):
@@ -192,6 +192,65 @@ def _advance_root_kernel(
         out[b, 0] = xz[b, 0] + (c * lateral + s * forward)
         out[b, 1] = xz[b, 1] + (c * forward - s * lateral)
         theta[b] = t
+
+
+def world_root(
+    xz: Array,
+    heading: Array,
+    pose: NDArray[np.floating],
+    stats: FeatureStats,
+    fps: float,
+    advance: bool = True,
+) -> Array:
+    """One frame of B characters' world root from their *standardized* feature rows ``pose``
+    (B, >= 4; float32 or float64, as the controller hands them out): the rows' root columns
+    unstandardized by ``stats``, then, if ``advance``, the positions ``xz`` (B, 2 as x, z) and
+    headings ``heading`` (B,) moved on by one frame **in place** (:func:`advance_root`'s sums), ->
+    the root (B, 3: x, height, z; m). The public API runs this every frame: one kernel call where
+    there is numba, against a dozen small array operations (each about a microsecond) otherwise."""
+    if (
+        pose.ndim != 2
+        or pose.shape[1] <= YAW_RATE
+        or xz.shape != (len(pose), 2)
+        or heading.shape != (len(pose),)
+        or xz.dtype != np.float64
+        or heading.dtype != np.float64
+        or len(stats.mean) <= YAW_RATE
+    ):
+        raise ValueError(
+            f"world_root: positions {xz.shape} {xz.dtype}, headings {heading.shape} {heading.dtype} and "
+            f"features {pose.shape} do not fit float64 (B, 2), (B,) and (B, >= 4)"
+        )
+    root = np.empty((len(pose), 3))
+    if HAVE_NUMBA:
+        _world_root_kernel(xz, heading, pose, stats.std, stats.mean, float(fps), advance, root)
+        return root
+    scalars = np.asarray(pose[:, : YAW_RATE + 1], dtype=np.float64) * stats.std[: YAW_RATE + 1]
+    scalars += stats.mean[: YAW_RATE + 1]
+    if advance:
+        xz[:], heading[:] = advance_root_numpy(xz, heading, scalars, fps)
+    root[:, 0], root[:, 1], root[:, 2] = xz[:, 0], scalars[:, HEIGHT], xz[:, 1]
+    return root
+
+
+@jit
+def _world_root_kernel(
+    xz: Array, heading: Array, pose: Array, std: Array, mean: Array, fps: float, advance: bool, root: Array
+) -> None:  # pragma: no cover - compiled
+    for b in range(xz.shape[0]):
+        # as NumPy promotes: the row's value to float64, times the scale, plus the mean
+        height = np.float64(pose[b, HEIGHT]) * std[HEIGHT] + mean[HEIGHT]
+        if advance:
+            forward = np.float64(pose[b, FORWARD]) * std[FORWARD] + mean[FORWARD]
+            lateral = np.float64(pose[b, LATERAL]) * std[LATERAL] + mean[LATERAL]
+            yaw_rate = np.float64(pose[b, YAW_RATE]) * std[YAW_RATE] + mean[YAW_RATE]
+            t = heading[b] + yaw_rate / fps
+            lateral, forward = lateral / fps, forward / fps
+            c, s = math.cos(t), math.sin(t)
+            xz[b, 0] = xz[b, 0] + (c * lateral + s * forward)
+            xz[b, 1] = xz[b, 1] + (c * forward - s * lateral)
+            heading[b] = t
+        root[b, 0], root[b, 1], root[b, 2] = xz[b, 0], height, xz[b, 1]
 
 
 @dataclass(frozen=True, eq=False)

@@ -166,7 +166,7 @@ def main() -> None:
     p.add_argument("--starts", nargs="+", default=["07_04@0.3", "07_12@0.3"])
     p.add_argument("--gain", type=float, default=SpeedConfig().gain)
     p.add_argument("--open-loop", action="store_true", help="also the blend without the governor")
-    p.add_argument("--align", default=SpeedConfig().align, choices=["nearest", "phase"])
+    p.add_argument("--align", default=SpeedConfig().align, choices=["nearest", "phase", "trail"])
     p.add_argument("--blend", default=SpeedConfig().blend, choices=list(BLENDS))
     p.add_argument("--pull", type=float, default=SpeedConfig().pull)
     p.add_argument("--top-pull", type=float, default=SpeedConfig().top_pull)

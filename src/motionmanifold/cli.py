@@ -467,6 +467,15 @@ def synthesize(
             "the rest).",
         ),
     ] = SpeedConfig.blend,
+    align: Annotated[
+        str,
+        typer.Option(
+            help="Beyond the paper: where a speed's two trials' windows sit: trail (at each trial's row "
+            "whose pair of states, 0.1 s apart, lies nearest the character's last two such states), "
+            "nearest (at the row nearest the character's state, the tracking recipe's rule) or phase "
+            "(the second trial's at the gait phase of the first's row).",
+        ),
+    ] = SpeedConfig.align,
     stay: Annotated[
         float,
         typer.Option(
@@ -530,6 +539,7 @@ def synthesize(
             pace=pace,
             cadence=cadence,
             blend=blend,
+            align=align,
             stay=stay,
         ),
     )

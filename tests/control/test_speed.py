@@ -94,7 +94,8 @@ def test_across_a_wide_gap_the_command_chooses_the_trial_not_the_blend_speed(
     fast_states = ctx.track_X[ctx.tracks.history[fast_rows]]  # its window on the faster trial
     for blend in BLENDS:
         for gap, lead in ((True, fast), (False, slow)):
-            speed = SpeedConfig(feedback=False, gap=gap, blend=blend)
+            # aligned by the nearest row, as fast_rows is (the alignments have their own tests)
+            speed = SpeedConfig(feedback=False, gap=gap, blend=blend, align="nearest")
             driver = Driver(ctx, start, speed=speed)
             driver.command(0, SpeedCommand(SpeedTarget.hold(1.8), "speed=1.8"))  # nearer 2.0 (x 1.11 < 1.8)
             driver.governor.offset[0] = -0.6  # a blend speed of 1.2, nearer 1.0 (weight 0.2 on 2.0)
@@ -183,6 +184,11 @@ def test_the_top_pull_works_only_at_the_top_of_the_range_in_proportion_to_the_sh
     with pytest.raises(MotionManifoldError, match=r"stay \(--stay\) needs the nearest blend"):
         SpeedConfig(stay=0.1)  # the default blend is "projections"
     SpeedConfig(stay=0.1, blend="nearest")
+    with pytest.raises(MotionManifoldError, match="nearest, phase or trail, got 'crossing'"):
+        SpeedConfig(align="crossing")
+    for bad in (0.0, -0.1, float("nan")):
+        with pytest.raises(MotionManifoldError, match="trail must be > 0 seconds"):
+            SpeedConfig(trail=bad)
 
 
 def test_a_jump_starts_the_governor_afresh_by_the_speed_its_integral_belongs_to_either_way() -> None:
@@ -260,6 +266,7 @@ def test_a_ramp_carries_the_governor_along_within_a_gait_and_starts_it_afresh_ac
     [
         ("nearest", "states", 0.3, 0.3),
         ("phase", "states", 0.3, 0.3),
+        ("trail", "states", 0.3, 0.3),
         # no blend: the window of the trial nearer the blend speed alone
         ("nearest", "nearest", 0.3, 0.0),
         ("nearest", "nearest", 0.7, 1.0),
@@ -288,9 +295,16 @@ def test_speed_control_states_blend_the_bracketing_trials_windows(
     driver.controller.step = step  # type: ignore[method-assign]
     for _ in range(5):
         x = driver.controller.x.clone()
+        # "trail": each row's pair of states nearest the character's state trail_lag frames ago
+        # and now (a lag of more than a frame, and a past state that is not the present)
+        lag = driver.trail_lag
+        past = torch.as_tensor(driver.span.ago(lag), dtype=torch.float32) if align == "trail" else None
+        assert 1 <= lag <= ctx.n - 1
         driver.step()
         slow, fast = ctx.speeds.bracket(np.array([command]))[:2]
-        rows = [int(ctx.tracks.align(x, torch.as_tensor(t), ctx.track_X)[0]) for t in (slow, fast)]
+        rows = [int(ctx.tracks.align(x, torch.as_tensor(t), ctx.track_X, past, lag)[0]) for t in (slow, fast)]
+        if past is not None:
+            assert not torch.allclose(past, x.float())
         if align == "phase":  # the slower trial leads (weight 0.3 < 0.5); the faster follows its phase
             rows[1] = ctx.phases.align(int(fast[0]), float(ctx.phases.phase[rows[0]]), ctx.n)
         a, b = (ctx.track_X[ctx.tracks.history[r]] for r in rows)
@@ -374,7 +388,9 @@ def test_stay_keeps_the_trial_followed_while_the_blend_speed_is_within_its_reach
         SpeedConfig(stay=0.5)
     for reach, then in ((0.0, t[1]), (stay, t[0])):
         # (the fixture's two trials are further apart than the warp bridges: gap has its own test)
-        driver = Driver(ctx, start, speed=SpeedConfig(feedback=False, stay=reach, gap=False, blend="nearest"))
+        # aligned by the nearest row, as the rows checked below are
+        cfg = SpeedConfig(feedback=False, stay=reach, gap=False, blend="nearest", align="nearest")
+        driver = Driver(ctx, start, speed=cfg)
         seen: list[torch.Tensor] = []
         original = driver.controller.step
 

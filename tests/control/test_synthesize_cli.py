@@ -183,6 +183,10 @@ def test_synthesize_confined_keeps_every_frame_on_the_manifold_and_says_so(
             ["--start", "07_04@0.1", "--blend", "mean"],
             "speed blend must be one of states, projections, nearest",
         ),
+        (
+            ["--start", "07_04@0.1", "--align", "crossing"],
+            r"speed alignment \(--align\) must be nearest, phase or trail, got 'crossing'",
+        ),
     ],
 )
 def test_bad_requests_are_one_line_errors(

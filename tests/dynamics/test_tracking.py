@@ -56,6 +56,26 @@ def test_track_table_rows_and_alignment() -> None:
     assert rows.tolist() == [3, 8, 13, 28]
 
 
+def test_track_alignment_with_a_past_state_takes_the_row_going_the_same_way() -> None:
+    """A trial that walks out along a line and back passes each point twice: the nearest row
+    alone takes the first pass, the pair (state lag frames ago, state now) the pass that runs the
+    character's way."""
+    t = TrackTable.build((0, 20), 3, CPU)
+    there = [float(r) for r in range(10)] + [float(19 - r) for r in range(10, 20)]  # 0..9, then 9..0
+    X = torch.tensor([[p, 0.0] for p in there])
+    x = torch.tensor([[3.1, 0.0], [3.1, 0.0]])
+    trials = torch.tensor([0, 0])
+    assert t.align(x, trials, X).tolist() == [3, 3]  # a tie, the first pass
+    for lag in (1, 2):
+        past = torch.tensor([[3.1 - lag, 0.0], [3.1 + lag, 0.0]])  # coming from 0, coming from 9
+        assert t.align(x, trials, X, past, lag).tolist() == [3, 16]
+    # K trials at once, rows (K, B): both trials are the one here
+    both = t.align(x, torch.stack([trials, trials]), X, torch.tensor([[2.1, 0.0], [4.1, 0.0]]), 1)
+    assert both.tolist() == [[3, 16], [3, 16]]
+    with pytest.raises(ValueError, match=r"a lag of 3 frames needs 0\.\.2"):
+        t.align(x, trials, X, past, 3)  # windows of 3 states reach 2 frames back
+
+
 def test_samples_start_in_the_right_part_and_mix_modes() -> None:
     bounds = (0, 100, 250, 400)
     g = torch.Generator().manual_seed(0)

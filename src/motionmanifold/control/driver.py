@@ -203,6 +203,8 @@ class Driver:
         span = max(1, round(SPAN * fps))
         self.span = LatentSpan(torch.as_tensor(history).double().cpu().numpy(), span)
         self._span_data = span_moved(ctx.latent.X, ctx.latent.frames.bounds, span)
+        # SpeedConfig.trail in frames: the span keeps that far back, a track row's window as far
+        self.trail_lag = min(max(1, round(self.speed.trail * fps)), ctx.n - 1, span)
         # SpeedConfig.pace: the data's step lengths, and the length of DYN's own step at each
         # character's last step (NaN: not known yet), what a warped step is rescaled by
         self._pace = DataPace(ctx.latent.X, ctx.latent.frames.bounds) if self.speed.pace > 0 else None
@@ -1106,7 +1108,12 @@ class Driver:
         self._lead[chars] = np.where(w >= 0.5, fast, slow)
         xc = x[torch.as_tensor(chars, device=ctx.device)]
         both = torch.as_tensor(np.stack([slow, fast]), device=ctx.device)
-        rows = list(ctx.tracks.align(xc, both, ctx.track_X).cpu().numpy())
+        past = None
+        if self.speed.align == "trail":  # the state trail_lag frames ago tells the path's direction
+            past = torch.as_tensor(
+                self.span.ago(self.trail_lag)[chars], dtype=torch.float32, device=ctx.device
+            )
+        rows = list(ctx.tracks.align(xc, both, ctx.track_X, past, self.trail_lag).cpu().numpy())
         if self.speed.align == "phase":
             # the lighter-weighted trial's window at the heavier one's gait phase
             for i in range(len(chars)):

@@ -55,9 +55,26 @@ class SpeedConfig:
     feedback: bool = True  # False: the blend alone (open loop), for comparison
     extrapolate: bool = False  # accept commands outside the trials' range (blend weights beyond 0..1)
     margin: float = 0.25  # how far beyond the trials' range (fraction of it) the governor may go
-    # how the second trial's window is aligned: "nearest" (its row nearest the character's state,
-    # as the first's) or "phase" (its row at the gait phase of the first's row)
-    align: str = "nearest"
+    # how the two trials' windows are aligned: "nearest" (each at its row nearest the character's
+    # state, the tracking recipe's rule), "phase" (the second at the gait phase of the first's
+    # row) or, beyond the paper, "trail" (each at its row r whose pair of states (r - lag, r)
+    # lies nearest the character's states ``trail`` seconds ago and now). Why: a blend's path
+    # lies between the two trials' paths, and where it passes near a trial's path at another
+    # gait phase the nearest row jumps there and back, and the window with it. Measured on
+    # subject 07 (07_12 held at 1.05 m/s under "nearest"): one trial's row stood still for 10
+    # frames of every 74-frame stride and then jumped 0.2 of a cycle ahead while the other's
+    # went back 0.1, and the character limped, one leg's swing halted halfway (stride 0.87 m
+    # at 144 steps a minute by the bench's measure, against 1.39 m at 91). The state a tenth
+    # of a second ago tells the direction the path runs, which the nearest row alone does not.
+    # bench_speed.py RUN07 --align trail against nearest (lags of 3, 5, 6, 7 and 9 frames at 60
+    # fps: 0.05-0.15 s): stride and cadence within 10% 38/38 for 3-7 frames (36/38 for 9 and
+    # for nearest), settled within 1.5 s 35-37/38 (36), skating 0.660-0.683 (0.689), ramps
+    # 0.083-0.099 m/s (0.077-0.094); on subject 16 (bench_turning.py) mixed (README, "The
+    # aligned pair")
+    align: str = "trail"
+    # seconds between the two states "trail" matches (rounded to frames, at most the control
+    # window's length less one and the latent span's)
+    trail: float = 0.1
     # what is blended: the latent "states" of the two windows (then embedded, as any control
     # states), their Psi input "projections" (no decoding: cheaper, not the same function), or
     # "nearest": no blend, the window of the trial nearer the blend speed alone (its states lie
@@ -224,8 +241,12 @@ class SpeedConfig:
         ):
             if not (math.isfinite(reach) and 0.0 <= reach < 0.5):
                 raise MotionManifoldError(f"{what} warp (--{flag}) must be in [0, 0.5), got {reach}")
-        if self.align not in ("nearest", "phase"):
-            raise MotionManifoldError(f"speed alignment must be nearest or phase, got {self.align!r}")
+        if self.align not in ("nearest", "phase", "trail"):
+            raise MotionManifoldError(
+                f"speed alignment (--align) must be nearest, phase or trail, got {self.align!r}"
+            )
+        if not (math.isfinite(self.trail) and self.trail > 0):
+            raise MotionManifoldError(f"speed trail must be > 0 seconds, got {self.trail}")
         if not (math.isfinite(self.margin) and self.margin >= 0):
             raise MotionManifoldError(f"speed margin must be >= 0, got {self.margin}")
         if not (math.isfinite(self.reset_beyond) and self.reset_beyond >= 0):
@@ -449,6 +470,10 @@ class LatentSpan:
         """One frame's states (B, d)."""
         self._trail[self._slot] = x
         self._slot = (self._slot + 1) % len(self._trail)
+
+    def ago(self, lag: int) -> Array:
+        """(B, d) the states ``lag`` frames before the latest (0 <= lag <= length)."""
+        return np.asarray(self._trail[(self._slot - 1 - lag) % len(self._trail)], dtype=np.float64)
 
     def moved(self) -> Array:
         """(B,) the distance from each state ``length`` frames ago to the latest."""

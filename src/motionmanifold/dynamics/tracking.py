@@ -82,10 +82,24 @@ class TrackTable:
             torch.as_tensor(trial_of, device=device),
         )
 
-    def align(self, x: torch.Tensor, trials: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
+    def align(
+        self,
+        x: torch.Tensor,
+        trials: torch.Tensor,
+        X: torch.Tensor,
+        past: torch.Tensor | None = None,
+        lag: int = 0,
+    ) -> torch.Tensor:
         """Row (B,) of each character's track trial ``trials`` (B,) nearest to its state x (B, d);
-        for ``trials`` (K, B), K trials each, rows (K, B) (the distances computed once)."""
+        for ``trials`` (K, B), K trials each, rows (K, B) (the distances computed once). With
+        ``past`` (B, d), the state ``lag`` frames ago, the row r whose pair (X[r - lag], X[r]) is
+        nearest to (past, x)."""
         d2 = torch.cdist(x.detach().float(), X.float()).square()
+        if past is not None:
+            if not 0 <= lag < self.history.shape[1]:
+                raise ValueError(f"align: a lag of {lag} frames needs 0..{self.history.shape[1] - 1}")
+            before = X[self.history[:, -1 - lag]]
+            d2 = d2 + torch.cdist(past.detach().float(), before.float()).square()
         d2 = d2.masked_fill(~self.allowed[trials], float("inf"))
         return d2.argmin(dim=-1)
 

@@ -2,8 +2,8 @@
 
     python benchmarks/bench_speed.py RUN [--recipe tracking] [--variant full] [--frames 1500]
         [--commands 0.95 1.0 ...] [--starts 07_04@0.3 07_12@0.3] [--gain 0.8] [--window 1] [--open-loop]
-        [--align nearest|phase] [--blend states|projections|nearest] [--pull P] [--warp W] [--also-warp W ...]
-        [--warp-window S] [--stall-pull G] [--also FIELD=VALUE[,...] ...]
+        [--align trail|nearest|phase] [--blend states|projections|nearest] [--pull P] [--warp W]
+        [--also-warp W ...] [--warp-window S] [--stall-pull G] [--also FIELD=VALUE[,...] ...]
         [--per-command] [--extrapolate] [--no-baseline] [--map]
 
 RUN holds a fitted manifold and a trained DYN. Printed, for the governed blend (and with

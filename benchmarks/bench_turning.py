@@ -7,7 +7,8 @@ hold, and do walk <-> run speed changes work?
         [--figures DIR]
         [--skip-held] [--decoded-yaw] [--gp-pose] [--pose-fade S] [--inertia S] [--no-gap]
         [--top-pull P] [--cadence G] [--reset-beyond F]
-        [--blend nearest|states|projections] [--confine F] [--pose-gate F] [--joint-gate F]
+        [--blend nearest|states|projections] [--align trail|nearest|phase] [--confine F] [--pose-gate F]
+        [--joint-gate F]
 
 RUN holds a fitted manifold of subject 16 (or any data with turning trials) and a trained DYN.
 Printed (aims of the issue "Beyond straight walking" in brackets):
@@ -108,6 +109,9 @@ def main() -> None:
     ap.add_argument("--cadence", type=float, default=SpeedConfig.cadence, help="SpeedConfig.cadence")
     ap.add_argument("--blend", default=SpeedConfig.blend, choices=list(BLENDS), help="SpeedConfig.blend")
     ap.add_argument(
+        "--align", default=SpeedConfig.align, choices=["trail", "nearest", "phase"], help="SpeedConfig.align"
+    )
+    ap.add_argument(
         "--reset-beyond", type=float, default=SpeedConfig.reset_beyond, help="SpeedConfig.reset_beyond"
     )
     ap.add_argument(
@@ -154,6 +158,7 @@ def main() -> None:
             track_warp=args.track_warp,
             cadence=args.cadence,
             blend=args.blend,
+            align=args.align,
             gap=not args.no_gap,
             reset_beyond=args.reset_beyond,
         ),

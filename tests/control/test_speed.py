@@ -3,6 +3,8 @@ the walked speed, and synthesis under speed commands."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -262,18 +264,20 @@ def test_a_ramp_carries_the_governor_along_within_a_gait_and_starts_it_afresh_ac
 
 
 @pytest.mark.parametrize(
-    ("align", "blend", "at", "weight"),
+    ("align", "blend", "at", "weight", "warps"),
     [
-        ("nearest", "states", 0.3, 0.3),
-        ("phase", "states", 0.3, 0.3),
-        ("trail", "states", 0.3, 0.3),
+        ("nearest", "states", 0.3, 0.3, True),
+        ("phase", "states", 0.3, 0.3, True),
+        ("trail", "states", 0.3, 0.3, True),
+        # without the warps and the stall pull, which read the latent span too
+        ("trail", "states", 0.3, 0.3, False),
         # no blend: the window of the trial nearer the blend speed alone
-        ("nearest", "nearest", 0.3, 0.0),
-        ("nearest", "nearest", 0.7, 1.0),
+        ("nearest", "nearest", 0.3, 0.0, True),
+        ("nearest", "nearest", 0.7, 1.0, True),
     ],
 )
 def test_speed_control_states_blend_the_bracketing_trials_windows(
-    trained: TrainedDynamics, align: str, blend: str, at: float, weight: float
+    trained: TrainedDynamics, align: str, blend: str, at: float, weight: float, warps: bool
 ) -> None:
     ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
     lo, hi = ctx.speeds.low, ctx.speeds.high
@@ -281,7 +285,11 @@ def test_speed_control_states_blend_the_bracketing_trials_windows(
     # the fixture's two trials are further apart than the warp bridges: gap=False, or every
     # blend would be the nearer trial alone (SpeedConfig.gap has its own test)
     speed = SpeedConfig(feedback=False, align=align, blend=blend, gap=False)
-    driver = Driver(ctx, ctx.history(Start("07_04", 0.3))[None], speed=speed)
+    if not warps:
+        speed = dataclasses.replace(speed, warp=0.0, track_warp=0.0, stall_pull=0.0, own_warp=0.0)
+    start = ctx.history(Start("07_04", 0.3))
+    driver = Driver(ctx, start[None], speed=speed)
+    states = list(start)  # the character's states, oldest first: the start history, then each step's
     driver.command(0, SpeedCommand(SpeedTarget.hold(command), "speed"))
     seen: list[torch.Tensor] = []
     projected: list[torch.Tensor] = []
@@ -293,18 +301,21 @@ def test_speed_control_states_blend_the_bracketing_trials_windows(
         return original(target, mask, pull)
 
     driver.controller.step = step  # type: ignore[method-assign]
-    for _ in range(5):
+    differ = 0  # steps where the pair's rows are not the nearest rows
+    for _ in range(8):
         x = driver.controller.x.clone()
-        # "trail": each row's pair of states nearest the character's state trail_lag frames ago
-        # and now (a lag of more than a frame, and a past state that is not the present)
+        torch.testing.assert_close(states[-1].float(), x[0].float(), rtol=0, atol=1e-6)
+        # "trail": each row's pair of states nearest the character's states trail_lag frames ago
+        # (kept here, step by step) and now
         lag = driver.trail_lag
-        past = torch.as_tensor(driver.span.ago(lag), dtype=torch.float32) if align == "trail" else None
         assert 1 <= lag <= ctx.n - 1
+        past = states[-1 - lag].float()[None] if align == "trail" else None
         driver.step()
+        states.append(driver.controller.x[0].clone())
         slow, fast = ctx.speeds.bracket(np.array([command]))[:2]
         rows = [int(ctx.tracks.align(x, torch.as_tensor(t), ctx.track_X, past, lag)[0]) for t in (slow, fast)]
-        if past is not None:
-            assert not torch.allclose(past, x.float())
+        nearest = [int(ctx.tracks.align(x, torch.as_tensor(t), ctx.track_X)[0]) for t in (slow, fast)]
+        differ += rows != nearest
         if align == "phase":  # the slower trial leads (weight 0.3 < 0.5); the faster follows its phase
             rows[1] = ctx.phases.align(int(fast[0]), float(ctx.phases.phase[rows[0]]), ctx.n)
         a, b = (ctx.track_X[ctx.tracks.history[r]] for r in rows)
@@ -315,6 +326,8 @@ def test_speed_control_states_blend_the_bracketing_trials_windows(
         assert torch.allclose(projected[-1], driver.controller.project(seen[-1]), rtol=0, atol=1e-5)
     assert driver.blend_speed[0] == pytest.approx(command)
     assert np.isfinite(driver.walked_speed()).all()
+    # the pair moves the windows off the nearest rows (and so the check above tells them apart)
+    assert (differ > 0) == (align == "trail")
 
 
 def test_decoded_projections_are_the_networks_of_the_track_rows_and_follow_added_targets(

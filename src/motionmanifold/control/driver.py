@@ -634,7 +634,9 @@ class Driver:
         if before is not None:
             goals_, gains_ = (None, None) if pull is None else (p.double().cpu().numpy() for p in pull)
             self.own_step = predicted_steps(before, after, goals_, gains_, self.own_step)
-        if max(self.speed.warp, self.speed.track_warp, self.speed.stall_pull, self.speed.own_warp) > 0:
+        # the span is read by the warps and the stall pull (frozen or not) and by the pair alignment
+        speed = self.speed
+        if max(speed.warp, speed.track_warp, speed.stall_pull, speed.own_warp) > 0 or speed.align == "trail":
             self.span.observe(after)
         if self._meter is not None:
             self._govern_cadence(after)

@@ -170,6 +170,9 @@ def main() -> None:
     p.add_argument("--blend", default=SpeedConfig().blend, choices=list(BLENDS))
     p.add_argument("--pull", type=float, default=SpeedConfig().pull)
     p.add_argument("--top-pull", type=float, default=SpeedConfig().top_pull)
+    p.add_argument(
+        "--top-stride", type=float, default=SpeedConfig().top_stride, help="SpeedConfig.top_stride"
+    )
     p.add_argument("--stall-pull", type=float, default=SpeedConfig().stall_pull, help="SpeedConfig's")
     p.add_argument("--warp-window", type=float, default=SpeedConfig().warp_window, help="(s) SpeedConfig's")
     p.add_argument(
@@ -209,6 +212,7 @@ def main() -> None:
         blend=args.blend,
         pull=args.pull,
         top_pull=args.top_pull,
+        top_stride=args.top_stride,
         warp=args.warp,
         stall_pull=args.stall_pull,
         warp_window=args.warp_window,

@@ -28,7 +28,10 @@ trial's or the released target's: the own-gait rows' ``--default own``, the rele
 transitions' default control after the target and the stabilization).
 ``--pace P`` synthesizes with SpeedConfig.pace = P (beyond the paper: every warped step rescaled
 towards the training trials' latent step length there, control/pace.py); ``--cadence G`` with
-SpeedConfig.cadence = G (the cadence governor's gain, control/cadence.py).
+SpeedConfig.cadence = G (the cadence governor's gain, control/cadence.py). ``--track-align
+nearest|trail`` with SpeedConfig.track_align (beyond the paper: a followed trial's window at the
+row nearest the character's state, the recipe's training rule, or, the default, at the row whose
+pair of states 0.1 s apart lies nearest the character's).
 ``--confine F`` synthesizes everything with SynthesisConfig.confine = F (beyond the paper: each new
 state whose GP variance is above F times the prior variance moved back towards the nearest training
 latent until it is not, control/confidence.py; below the off-manifold fraction, 0.5, no frame is
@@ -189,6 +192,13 @@ def main() -> None:
         help="beyond the paper: SpeedConfig.track_warp (a followed trial's speed kept by warping the gait)",
     )
     ap.add_argument(
+        "--track-align",
+        default=SpeedConfig.track_align,
+        choices=["trail", "nearest"],
+        help="beyond the paper: SpeedConfig.track_align (a followed trial's window at the row nearest "
+        "the character's state, or at the row whose pair of states 0.1 s apart lies nearest its own)",
+    )
+    ap.add_argument(
         "--own-warp",
         type=float,
         default=SpeedConfig.own_warp,
@@ -230,6 +240,7 @@ def main() -> None:
     args = ap.parse_args()
     speed = SpeedConfig(
         track_warp=args.track_warp,
+        track_align=args.track_align,
         own_warp=args.own_warp,
         warp_window=args.warp_window,
         stall_pull=args.stall_pull,
@@ -278,6 +289,7 @@ def main() -> None:
         gain += f", own warp {args.own_warp:g}" if args.own_warp else ""
         gain += f", pace {args.pace:g}" if args.pace else ""
         gain += f", cadence gain {args.cadence:g}" if args.cadence else ""
+        gain += f", track align {args.track_align}"
         bound = confine_for(args.confine, rule)
         gain += f", confine {bound:g}" if bound else ""
         gate = gate_for(args.pose_gate, rule)

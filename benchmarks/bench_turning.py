@@ -6,9 +6,9 @@ hold, and do walk <-> run speed changes work?
         [--enter S]
         [--figures DIR]
         [--skip-held] [--decoded-yaw] [--gp-pose] [--pose-fade S] [--inertia S] [--no-gap]
-        [--top-pull P] [--cadence G] [--reset-beyond F]
-        [--blend nearest|states|projections] [--align trail|nearest|phase] [--confine F] [--pose-gate F]
-        [--joint-gate F]
+        [--top-pull P] [--top-stride F] [--cadence G] [--reset-beyond F]
+        [--blend nearest|states|projections] [--align trail|nearest|phase] [--track-align trail|nearest]
+        [--confine F] [--pose-gate F] [--joint-gate F]
 
 RUN holds a fitted manifold of subject 16 (or any data with turning trials) and a trained DYN.
 Printed (aims of the issue "Beyond straight walking" in brackets):
@@ -104,12 +104,19 @@ def main() -> None:
         "(under nearest; the two trials' blend under the others; the old default)",
     )
     ap.add_argument("--top-pull", type=float, default=SpeedConfig.top_pull)
+    ap.add_argument("--top-stride", type=float, default=SpeedConfig.top_stride, help="SpeedConfig.top_stride")
     ap.add_argument("--warp", type=float, default=SpeedConfig.warp, help="SpeedConfig.warp")
     ap.add_argument("--track-warp", type=float, default=SpeedConfig.track_warp, help="SpeedConfig.track_warp")
     ap.add_argument("--cadence", type=float, default=SpeedConfig.cadence, help="SpeedConfig.cadence")
     ap.add_argument("--blend", default=SpeedConfig.blend, choices=list(BLENDS), help="SpeedConfig.blend")
     ap.add_argument(
         "--align", default=SpeedConfig.align, choices=["trail", "nearest", "phase"], help="SpeedConfig.align"
+    )
+    ap.add_argument(
+        "--track-align",
+        default=SpeedConfig.track_align,
+        choices=["trail", "nearest"],
+        help="SpeedConfig.track_align (a followed trial's window)",
     )
     ap.add_argument(
         "--reset-beyond", type=float, default=SpeedConfig.reset_beyond, help="SpeedConfig.reset_beyond"
@@ -154,11 +161,13 @@ def main() -> None:
         heading=heading,
         speed=SpeedConfig(
             top_pull=args.top_pull,
+            top_stride=args.top_stride,
             warp=args.warp,
             track_warp=args.track_warp,
             cadence=args.cadence,
             blend=args.blend,
             align=args.align,
+            track_align=args.track_align,
             gap=not args.no_gap,
             reset_beyond=args.reset_beyond,
         ),

@@ -442,6 +442,13 @@ def synthesize(
             "last target's; 0: off).",
         ),
     ] = SpeedConfig.own_warp,
+    top_stride: Annotated[
+        float,
+        typer.Option(
+            help="Beyond the paper: under a speed target the fastest trial cannot reach, lengthen the "
+            "root's steps up to 1 + TOP_STRIDE times (0: off).",
+        ),
+    ] = SpeedConfig.top_stride,
     pace: Annotated[
         float,
         typer.Option(
@@ -476,6 +483,14 @@ def synthesize(
             "(the second trial's at the gait phase of the first's row).",
         ),
     ] = SpeedConfig.align,
+    track_align: Annotated[
+        str,
+        typer.Option(
+            help="Beyond the paper: where a followed trial's window sits under the tracking recipe: trail "
+            "(at the trial's row whose pair of states, 0.1 s apart, lies nearest the character's) or "
+            "nearest (at the row nearest the character's state, the recipe's training rule).",
+        ),
+    ] = SpeedConfig.track_align,
     stay: Annotated[
         float,
         typer.Option(
@@ -536,10 +551,12 @@ def synthesize(
             warp=warp,
             track_warp=track_warp,
             own_warp=own_warp,
+            top_stride=top_stride,
             pace=pace,
             cadence=cadence,
             blend=blend,
             align=align,
+            track_align=track_align,
             stay=stay,
         ),
     )

@@ -8,30 +8,54 @@ import pytest
 import torch
 
 from motionmanifold.control.context import SynthesisContext
+from motionmanifold.control.driver import SPAN
 from motionmanifold.control.schedule import ControlSegment, Start, parse_control
+from motionmanifold.control.speed import SpeedConfig
 from motionmanifold.control.synthesis import SynthesisConfig, synthesize
 from motionmanifold.dynamics.run import TrainedDynamics
 from motionmanifold.errors import MotionManifoldError
 
 
-def test_tracking_recipe_aligns_each_window_to_the_nearest_row(
-    trained: TrainedDynamics, spy: list[tuple[torch.Tensor, torch.Tensor]]
+@pytest.mark.parametrize("track_align", ["nearest", "trail"])
+def test_tracking_recipe_aligns_each_window_to_the_nearest_row_or_pair(
+    trained: TrainedDynamics, spy: list[tuple[torch.Tensor, torch.Tensor]], track_align: str
 ) -> None:
     ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
     f = ctx.latent.frames
     lo, hi = f.bounds[1], f.bounds[2]  # 07_12
+    speed = SpeedConfig(track_align=track_align)
     synthesize(
-        ctx, [Start(trial="07_04", phase=0.3)], [[ControlSegment(5, 20, trial="07_12")]], SynthesisConfig(30)
+        ctx,
+        [Start(trial="07_04", phase=0.3)],
+        [[ControlSegment(5, 20, trial="07_12")]],
+        SynthesisConfig(30, speed=speed),
     )
     X = ctx.latent.X
     n = ctx.n
-    for states, x in spy[4:24]:  # the steps making frames 5..24
-        # the window ends at 07_12's row nearest the state the step starts from (not its last row)
-        d = np.linalg.norm(X[lo : hi - 1] - x[0].numpy(), axis=1)
+    # the pair's lag, as the driver makes it (SpeedConfig.trail in frames, within the window)
+    lag = min(max(1, round(speed.trail * f.fps)), n - 1, max(1, round(SPAN * f.fps)))
+    assert lag >= 1
+    history = ctx.tracks.history.numpy()
+    differ = 0
+    for i in range(4 + lag, 24):  # the steps making frames 5 + lag..24: their past states are spied
+        states, x = spy[i]
+        d = np.linalg.norm(X[lo : hi - 1] - x[0].numpy(), axis=1) ** 2
+        nearest = lo + int(np.argmin(d))
+        if track_align == "trail":
+            # the row r whose states (r - lag, r) lie nearest the character's lag steps ago and now
+            past = spy[i - lag][1][0].numpy()
+            d = d + np.linalg.norm(X[history[lo : hi - 1, -1 - lag]] - past, axis=1) ** 2
         row = lo + int(np.argmin(d))
+        differ += row != nearest
         expect = X[np.maximum(np.arange(row - n + 1, row + 1), lo)]
         assert np.allclose(states[0].numpy(), expect, atol=1e-6)
     assert all(s.numel() == 0 for s, _ in spy[:4] + spy[24:])
+    # the pair moves the window off the nearest row at some step (so the check tells them apart)
+    assert (differ > 0) == (track_align == "trail")
+    with pytest.raises(
+        MotionManifoldError, match=r"track alignment \(--track-align\) must be nearest or trail"
+    ):
+        SpeedConfig(track_align="phase")
 
 
 def test_paper_recipe_keeps_its_open_loop_track(
@@ -91,13 +115,15 @@ def test_track_gain_pulls_each_state_toward_the_tracks_next_row(
 ) -> None:
     """Under a trial target each new state is DYN's prediction moved ``gain`` of the way to the
     successor of its window's last row: with gain 1 the frames are that trial's rows, one after
-    another; outside the segment nothing changes."""
+    another; outside the segment nothing changes. The window's row is the nearest row here
+    (``track_align="nearest"``; the pair's rows have their own test above)."""
     ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
     f = ctx.latent.frames
     lo, hi = f.bounds[1], f.bounds[2]  # 07_12
     start, plan = [Start(trial="07_04", phase=0.3)], [[ControlSegment(5, 20, trial="07_12")]]
-    free = synthesize(ctx, start, plan, SynthesisConfig(30))
-    pulled = synthesize(ctx, start, plan, SynthesisConfig(30, track_gain=gain))
+    speed = SpeedConfig(track_align="nearest")
+    free = synthesize(ctx, start, plan, SynthesisConfig(30, speed=speed))
+    pulled = synthesize(ctx, start, plan, SynthesisConfig(30, track_gain=gain, speed=speed))
     X = ctx.latent.X
     np.testing.assert_allclose(pulled.latents[0, :5], free.latents[0, :5], atol=1e-6)
     assert not np.allclose(pulled.latents[0, 5:25], free.latents[0, 5:25], atol=1e-3)

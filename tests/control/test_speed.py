@@ -193,6 +193,35 @@ def test_the_top_pull_works_only_at_the_top_of_the_range_in_proportion_to_the_sh
             SpeedConfig(trail=bad)
 
 
+def test_the_top_stride_integrates_the_shortfall_only_at_the_top_of_the_range_within_its_reach() -> None:
+    fps = 60.0
+    gov = SpeedGovernor(4, fps, SpeedConfig(top_stride=0.2, gain=0.8), SpeedMap.of([0.9, 1.9]))
+    chars = np.arange(4)
+    blend = np.array([1.9, 1.9, 1.9, 1.5])  # three at the top, one below it
+    command = np.array([2.0, 2.0, 2.0, 2.0])
+    walked = np.array([1.5, 1.9, 2.1, 1.0])  # 25% short, 5% short, faster, short below the top
+    first = gov.top_stride(chars, blend, command, walked)
+    np.testing.assert_allclose(first, [1.0 + 0.8 * 0.25 / fps, 1.0 + 0.8 * 0.05 / fps, 1.0, 1.0])
+    for _ in range(int(10 * fps)):
+        out = gov.top_stride(chars, blend, command, walked)
+    np.testing.assert_allclose(out, [1.2, 1.2, 1.0, 1.0])  # within the reach; faster: never below 1
+    assert gov.top_stride(chars[:1], blend[:1], command[:1], np.array([np.nan]))[0] == pytest.approx(1.2)
+    # carried by take and extend, dropped below the top and by a reset
+    part = gov.take(np.array([1, 3]))
+    np.testing.assert_allclose(part.boost, [0.2, 0.0])
+    part.extend(gov.take(np.array([0])))
+    np.testing.assert_allclose(part.boost, [0.2, 0.0, 0.2])
+    assert gov.top_stride(chars[:1], np.array([1.5]), command[:1], walked[:1])[0] == 1.0
+    assert gov.boost[0] == 0.0
+    gov.reset(np.array([1]))
+    assert gov.boost[1] == 0.0
+    off = SpeedGovernor(1, fps, SpeedConfig(top_stride=0.0), SpeedMap.of([0.9, 1.9]))
+    assert off.top_stride(chars[:1], blend[:1], command[:1], walked[:1])[0] == 1.0
+    for bad in (-0.1, 0.5, float("nan")):
+        with pytest.raises(MotionManifoldError, match=r"top stride \(--top-stride\) must be in \[0, 0\.5\)"):
+            SpeedConfig(top_stride=bad)
+
+
 def test_a_jump_starts_the_governor_afresh_by_the_speed_its_integral_belongs_to_either_way() -> None:
     m = SpeedMap.of([0.9, 1.9])
     gov = SpeedGovernor(2, 60.0, SpeedConfig(reset_beyond=0.15), m)
@@ -597,6 +626,11 @@ def test_a_latent_span_is_how_far_each_character_moved_and_splits_and_joins() ->
     for t in range(1, 6):  # character 0 walks 1 a frame along x, character 1 jitters on the spot
         span.observe(np.array([[float(t), 0.0], [0.0, 0.1 * (-1) ** t]]))
     assert span.moved() == pytest.approx([3.0, 0.2])  # from frame 2 to 5
+    # the states 0..length frames ago, latest first; no further back than the span keeps
+    assert [float(span.ago(lag)[0, 0]) for lag in range(4)] == [5.0, 4.0, 3.0, 2.0]
+    for bad in (-1, 4):
+        with pytest.raises(MotionManifoldError, match=f"a latent span of 3 frames has no state {bad} ago"):
+            span.ago(bad)
     one = span.take(np.array([1]))
     assert one.moved() == pytest.approx([0.2])
     other = LatentSpan(np.zeros((1, 2)), length=3)
@@ -652,20 +686,29 @@ def test_a_warped_character_steps_rate_times_dyns_step_and_its_root_rate_times_i
     driver.command(0, SpeedCommand(SpeedTarget.hold(ctx.speeds.high), "fast"))
     stats = ctx.latent.frames.stats
     cols = list(ROOT_MOTION)
+    strides = []
     for _ in range(20):
         frame = driver.step()
         x, pull, raw = seen[-1]
-        rate = driver.rate.copy()
+        rate, stride = driver.rate.copy(), driver.stride.copy()
+        strides.append(stride[0])
         assert rate[1] == 1.0 and 1.0 <= rate[0] <= 1.15
+        assert stride[1] == 1.0 and 1.0 <= stride[0] <= 1.0 + driver.speed.top_stride
         assert pull is not None
         assert torch.equal(pull[0][0], x[0]) and float(pull[1][0]) == pytest.approx(1.0 - rate[0], abs=1e-6)
         assert float(pull[1][1]) == 0.0
         metres = (frame.pose[:, cols].double().numpy()) * stats.std[cols] + stats.mean[cols]
         decoded = (raw[:, cols].double().numpy()) * stats.std[cols] + stats.mean[cols]
-        np.testing.assert_allclose(metres, decoded * rate[:, None], rtol=1e-5, atol=1e-5)
+        # ROOT_MOTION is (forward, lateral, yaw rate): the stride lengthens the steps, not the turn
+        factor = np.stack([rate * stride, rate * stride, rate], axis=1)
+        np.testing.assert_allclose(metres, decoded * factor, rtol=1e-5, atol=1e-5)
         others = [c for c in range(raw.shape[1]) if c not in cols]
         assert torch.equal(frame.pose[:, others], raw[:, others])
     assert rate[0] == pytest.approx(1.15)  # the tiny model walks far slower than the fastest trial
+    # held at the top and short, the stride's integral grows every step (the gain's share of the
+    # relative shortfall a second)
+    assert driver.blend_speed[0] == pytest.approx(driver.governor.bounds[1])
+    assert np.all(np.diff(strides) > 0) and strides[-1] > 1.05
     # the speed walked is the warped one; what the rate went by, the unwarped one
     assert driver.walked_speed()[0] > driver.net_walked.mean()[0]
 

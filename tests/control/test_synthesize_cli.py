@@ -187,6 +187,14 @@ def test_synthesize_confined_keeps_every_frame_on_the_manifold_and_says_so(
             ["--start", "07_04@0.1", "--align", "crossing"],
             r"speed alignment \(--align\) must be nearest, phase or trail, got 'crossing'",
         ),
+        (
+            ["--start", "07_04@0.1", "--track-align", "phase"],
+            r"track alignment \(--track-align\) must be nearest or trail, got 'phase'",
+        ),
+        (
+            ["--start", "07_04@0.1", "--top-stride", "0.5"],
+            r"top stride \(--top-stride\) must be in \[0, 0\.5\), got 0\.5",
+        ),
     ],
 )
 def test_bad_requests_are_one_line_errors(

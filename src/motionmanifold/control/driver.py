@@ -128,6 +128,7 @@ class Driver:
         "_stalled",
         "_stall_row",
         "_lead",
+        "stride",
         "kept_speed",
         "own_step",
         "cadence_log",
@@ -197,6 +198,8 @@ class Driver:
         fps = ctx.latent.frames.fps
         self.net_walked = WalkedSpeed(B, max(1, round(self.speed.warp_window * fps)))
         self.rate = np.ones(B)  # each character's warp rate at the last step (1: not warped)
+        # each character's SpeedConfig.top_stride factor on its root's horizontal steps (1: none)
+        self.stride = np.ones(B)
         # how far each character's state moved over the last quarter second, against how far the
         # training trials' does: a frozen one is not warped (its glide would be played at the
         # commanded speed)
@@ -553,7 +556,7 @@ class Driver:
         mask: torch.Tensor | None = None
         pull: tuple[torch.Tensor, torch.Tensor] | None = None
         others = np.setdiff1d(np.arange(B), on_speed)
-        self.blend_speed[others], self.rate[others] = np.nan, 1.0
+        self.blend_speed[others], self.rate[others], self.stride[others] = np.nan, 1.0, 1.0
         track = np.full(B, -1, dtype=np.int64)
         standing: list[int] = []  # stopped characters that stand (their stop trial has ended)
         for b in on_track:
@@ -636,7 +639,8 @@ class Driver:
             self.own_step = predicted_steps(before, after, goals_, gains_, self.own_step)
         # the span is read by the warps and the stall pull (frozen or not) and by the pair alignment
         speed = self.speed
-        if max(speed.warp, speed.track_warp, speed.stall_pull, speed.own_warp) > 0 or speed.align == "trail":
+        trail = "trail" in (speed.align, speed.track_align)
+        if max(speed.warp, speed.track_warp, speed.stall_pull, speed.own_warp) > 0 or trail:
             self.span.observe(after)
         if self._meter is not None:
             self._govern_cadence(after)
@@ -664,7 +668,7 @@ class Driver:
         if self.heading_cfg.inertia > 0 or self._gate is not None or self._joint_gate is not None:
             self._last_pose = frame.pose.clone()
         self.net_walked.observe(self._forward_speed(frame.pose))
-        if (self.rate != 1.0).any():
+        if (self.rate != 1.0).any() or (self.stride != 1.0).any():
             frame = self._warp_root(frame)
         self._observe(frame.pose)
         self._since += 1
@@ -919,9 +923,12 @@ class Driver:
     def _warp_root(self, frame: Frame) -> Frame:
         """A warped character covers ``rate`` frames of its gait in one: its root moves (and
         turns) ``rate`` times what the pose at its new state decodes to (standardized columns:
-        y r + (mean / std) (r - 1))."""
+        y r + (mean / std) (r - 1)); its horizontal steps ``stride`` times more (top_stride)."""
         pose, cols = frame.pose.clone(), self._root_cols
         r = torch.from_numpy(self.rate).to(pose)[:, None]
+        if (self.stride != 1.0).any():  # SpeedConfig.top_stride: the steps, not the turning
+            r = r.repeat(1, len(ROOT_MOTION))
+            r[:, :2] *= torch.from_numpy(self.stride).to(pose)[:, None]
         pose[:, cols] = pose[:, cols] * r + self._root_shift.to(pose) * (r - 1.0)
         return Frame(frame.latent, pose)
 
@@ -1082,6 +1089,8 @@ class Driver:
         blend = self.governor.blend_speed(chars, command, walked, warping)
         gains = np.maximum(self.speed.pull, self.governor.top_pull(blend, command, walked))
         rate = np.where(warping & (gains == 0), self.governor.rate(command, walked), 1.0)
+        if self.speed.top_stride > 0:
+            self.stride[chars] = self.governor.top_stride(chars, blend, command, self.walked.mean()[chars])
         # a stalled gait (not walking) is pulled along the data's path until it walks again, the
         # harder the longer it stays stalled (SpeedConfig.stall_ramp)
         self._stalled[chars] = np.where(walking, 0, self._stalled[chars] + 1)
@@ -1181,7 +1190,15 @@ class Driver:
         c = np.asarray(chars, dtype=np.int64)
         if ctx.recipe == "tracking":
             trials = torch.as_tensor(track[c], device=ctx.device)
-            return np.asarray(ctx.tracks.align(x[c], trials, ctx.track_X).cpu().numpy(), dtype=np.int64)
+            past = None
+            if self.speed.track_align == "trail":  # as for a speed's windows (SpeedConfig.track_align)
+                past = torch.as_tensor(
+                    self.span.ago(self.trail_lag)[c], dtype=torch.float32, device=ctx.device
+                )
+            return np.asarray(
+                ctx.tracks.align(x[c], trials, ctx.track_X, past, self.trail_lag).cpu().numpy(),
+                dtype=np.int64,
+            )
         # the paper's: phase-aligned when the track starts, then one row per step (open loop)
         out = np.zeros(len(c), dtype=np.int64)
         fresh = [i for i, b in enumerate(c) if self._track_before[b] != track[b]]

@@ -75,6 +75,15 @@ class SpeedConfig:
     # seconds between the two states "trail" matches (rounded to frames, at most the control
     # window's length less one and the latent span's)
     trail: float = 0.1
+    # how a followed trial's control window is aligned under the tracking recipe, beyond the
+    # paper (the paper's recipe advances its window one row a step): "nearest", the row nearest
+    # the character's state (the rule of the recipe's training), or "trail", the row whose pair
+    # of states ``trail`` apart lies nearest the character's then and now, as for a speed's
+    # windows. On subject 07 (bench_steering.py RUN07, held target control, every ordered pair)
+    # "nearest" let a character's window loop within a stride where the paths of two trials
+    # cross: settled within 1.5 s 87.1% of pairs, stride and cadence within 15% 82.6%, 3,953
+    # frames confined; "trail" 99.2%, 99.2%, 256 (README, "The aligned pair")
+    track_align: str = "trail"
     # what is blended: the latent "states" of the two windows (then embedded, as any control
     # states), their Psi input "projections" (no decoding: cheaper, not the same function), or
     # "nearest": no blend, the window of the trial nearer the blend speed alone (its states lie
@@ -117,6 +126,18 @@ class SpeedConfig:
     # the shortfall (full from 10% of the command). Subject 16's 4 m/s runs otherwise settle near
     # 3.2 m/s; benchmarks/bench_turning.py
     top_pull: float = 0.0
+    # beyond the paper: a speed-commanded character held at the top of the governor's range (the
+    # fastest trial alone) and still slower than commanded has its root's steps lengthened, up
+    # to 1 + top_stride times (an integral of the shortfall, SpeedConfig.gain per second), its
+    # gait's time left to the warp. There the GP mean blurs the fastest trial with the slower
+    # ones beside it, and nothing faster is left to blend: subject 16's 4.1 m/s run, held, ran
+    # 3.62 m/s at the real cadence (180 steps a minute, the warp at its 1.15) on strides of
+    # 2.42 m against the trial's 2.75 (a wider time warp there would play the run faster than the
+    # real one: 3.82 m/s at a warp of 1.3, the cadence 30% up). With 0.2, 4.03 m/s on 2.62-2.70 m
+    # strides at 180-185 steps a minute, held styles within 10% 43 of 44 against 42; on subject
+    # 07 the same figures but the fastest command's (bench_speed.py --also top_stride=0,
+    # bench_turning.py --top-stride 0); 0 is off
+    top_stride: float = 0.2
     # time warp (see the module): the most a speed-commanded character's gait is played faster or
     # slower than DYN steps it (0.15: 0.85-1.15 times); 0 is off. Characters under a pull do not
     # warp. benchmarks/bench_speed.py --warp and bench_turning.py --warp measure it
@@ -241,9 +262,15 @@ class SpeedConfig:
         ):
             if not (math.isfinite(reach) and 0.0 <= reach < 0.5):
                 raise MotionManifoldError(f"{what} warp (--{flag}) must be in [0, 0.5), got {reach}")
+        if not (math.isfinite(self.top_stride) and 0.0 <= self.top_stride < 0.5):
+            raise MotionManifoldError(f"top stride (--top-stride) must be in [0, 0.5), got {self.top_stride}")
         if self.align not in ("nearest", "phase", "trail"):
             raise MotionManifoldError(
                 f"speed alignment (--align) must be nearest, phase or trail, got {self.align!r}"
+            )
+        if self.track_align not in ("nearest", "trail"):
+            raise MotionManifoldError(
+                f"track alignment (--track-align) must be nearest or trail, got {self.track_align!r}"
             )
         if not (math.isfinite(self.trail) and self.trail > 0):
             raise MotionManifoldError(f"speed trail must be > 0 seconds, got {self.trail}")
@@ -473,12 +500,16 @@ class LatentSpan:
 
     def ago(self, lag: int) -> Array:
         """(B, d) the states ``lag`` frames before the latest (0 <= lag <= length)."""
+        if not 0 <= lag < len(self._trail):
+            raise MotionManifoldError(
+                f"a latent span of {len(self._trail) - 1} frames has no state {lag} ago"
+            )
         return np.asarray(self._trail[(self._slot - 1 - lag) % len(self._trail)], dtype=np.float64)
 
     def moved(self) -> Array:
         """(B,) the distance from each state ``length`` frames ago to the latest."""
-        latest = self._trail[self._slot - 1]
-        return np.asarray(np.linalg.norm(latest - self._trail[self._slot], axis=1), dtype=np.float64)
+        oldest = len(self._trail) - 1
+        return np.asarray(np.linalg.norm(self.ago(0) - self.ago(oldest), axis=1), dtype=np.float64)
 
     def take(self, index: NDArray[np.int64]) -> LatentSpan:
         out = copy.copy(self)
@@ -511,6 +542,9 @@ class SpeedGovernor:
         self.cfg = cfg
         self.fps = fps
         self.offset = np.zeros(batch)  # blend speed - command, the integral state
+        # SpeedConfig.top_stride: held at the top bound, where the blend's integral stops, the
+        # integral of the relative shortfall that lengthens the root's steps (0 below the top)
+        self.boost = np.zeros(batch)
         # the commanded speed each character's integral belongs to (SpeedConfig.reset_beyond): the
         # speed at which it last started from 0, or a ramp's end since; NaN: none
         self.started_at = np.full(batch, np.nan)
@@ -523,15 +557,18 @@ class SpeedGovernor:
         """The integral states of these characters (copied)."""
         out = copy.copy(self)
         out.offset, out.started_at = self.offset[index].copy(), self.started_at[index].copy()
+        out.boost = self.boost[index].copy()
         return out
 
     def extend(self, other: SpeedGovernor) -> None:
         self.offset = np.concatenate([self.offset, other.offset])
+        self.boost = np.concatenate([self.boost, other.boost])
         self.started_at = np.concatenate([self.started_at, other.started_at])
 
     def reset(self, chars: NDArray[np.int64]) -> None:
         """The integral of these characters starts from 0 (its last start by a command is kept)."""
         self.offset[chars] = 0.0
+        self.boost[chars] = 0.0
 
     def command(self, b: int, start: float, end: float, fresh: bool, reached: float = math.nan) -> bool:
         """A new speed command for character ``b`` from ``start`` to ``end`` m/s (equal for a held
@@ -587,6 +624,21 @@ class SpeedGovernor:
         the network's own time (both (len(chars),)): command / walked within 1 +- warp; 1 where
         the walked speed is not known yet or warp is off."""
         return warp_rate(command, walked, self.cfg.warp)
+
+    def top_stride(self, chars: NDArray[np.int64], blend: Array, command: Array, walked: Array) -> Array:
+        """SpeedConfig.top_stride's factor on these characters' root steps (len(chars),): 1 + the
+        integral of the relative shortfall of ``walked`` (the speed shown over the governor's
+        window) against ``command`` (gain SpeedConfig.gain per second, within 0..top_stride)
+        where the blend speed ``blend`` is held at the top bound; 1 (and the integral 0) below."""
+        reach = self.cfg.top_stride
+        if reach == 0:
+            return np.ones(len(chars))
+        top = self.at_top(blend)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            short = np.where(np.isfinite(walked) & (command > 0), (command - walked) / command, 0.0)
+        boost = np.clip(self.boost[chars] + self.cfg.gain * short / self.fps, 0.0, reach)
+        self.boost[chars] = boost = np.where(top, boost, 0.0)
+        return np.asarray(1.0 + boost, dtype=np.float64)
 
     def at_top(self, blend: Array) -> NDArray[np.bool_]:
         """Which blend speeds (from blend_speed) are held at the top bound: the fastest trial

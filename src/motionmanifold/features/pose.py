@@ -182,16 +182,25 @@ def advance_root_numpy(xz: Array, heading: Array, features: Array, fps: float) -
 
 
 @jit
+def _root_step(
+    x: float, z: float, heading: float, lateral: float, forward: float, yaw_rate: float, fps: float
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """One character's root moved on by one frame (m/s and rad/s in): advance_root's sums, the
+    one place both kernels take them from -> (x, z, heading)."""
+    t = heading + yaw_rate / fps
+    lateral, forward = lateral / fps, forward / fps
+    c, s = math.cos(t), math.sin(t)
+    return x + (c * lateral + s * forward), z + (c * forward - s * lateral), t
+
+
+@jit
 def _advance_root_kernel(
     xz: Array, heading: Array, f: Array, fps: float, out: Array, theta: Array
 ) -> None:  # pragma: no cover - compiled
     for b in range(xz.shape[0]):
-        t = heading[b] + f[b, YAW_RATE] / fps
-        lateral, forward = f[b, LATERAL] / fps, f[b, FORWARD] / fps
-        c, s = math.cos(t), math.sin(t)
-        out[b, 0] = xz[b, 0] + (c * lateral + s * forward)
-        out[b, 1] = xz[b, 1] + (c * forward - s * lateral)
-        theta[b] = t
+        out[b, 0], out[b, 1], theta[b] = _root_step(
+            xz[b, 0], xz[b, 1], heading[b], f[b, LATERAL], f[b, FORWARD], f[b, YAW_RATE], fps
+        )
 
 
 def world_root(
@@ -244,12 +253,9 @@ def _world_root_kernel(
             forward = np.float64(pose[b, FORWARD]) * std[FORWARD] + mean[FORWARD]
             lateral = np.float64(pose[b, LATERAL]) * std[LATERAL] + mean[LATERAL]
             yaw_rate = np.float64(pose[b, YAW_RATE]) * std[YAW_RATE] + mean[YAW_RATE]
-            t = heading[b] + yaw_rate / fps
-            lateral, forward = lateral / fps, forward / fps
-            c, s = math.cos(t), math.sin(t)
-            xz[b, 0] = xz[b, 0] + (c * lateral + s * forward)
-            xz[b, 1] = xz[b, 1] + (c * forward - s * lateral)
-            heading[b] = t
+            xz[b, 0], xz[b, 1], heading[b] = _root_step(
+                xz[b, 0], xz[b, 1], heading[b], lateral, forward, yaw_rate, fps
+            )
         root[b, 0], root[b, 1], root[b, 2] = xz[b, 0], height, xz[b, 1]
 
 

@@ -132,6 +132,7 @@ def unseen_rows(
     confine: float | None,
     pose_gate: float | None,
     joint_gate: float | None,
+    speed: SpeedConfig,
 ) -> None:
     target = load_file_target(path, ctx.latent.frames, ctx.latent.decoder, ctx.latent.X, ctx.n)
     ctx.add_target(target)
@@ -140,10 +141,13 @@ def unseen_rows(
     names = ctx.latent.frames.names
     starts = [Start(trial=n, phase=0.3) for n in names]
     plan = [[ControlSegment(300, hold, trial=target.name)] for _ in names]
-    cfg = SynthesisConfig(frames=300 + hold, confine=confine, pose_gate=pose_gate, joint_gate=joint_gate)
+    cfg = SynthesisConfig(
+        frames=300 + hold, speed=speed, confine=confine, pose_gate=pose_gate, joint_gate=joint_gate
+    )
     s = synthesize(ctx, starts, plan, cfg)
     nearest = set(np.argsort(np.abs(real.speeds - target.speed))[:2].tolist())
     speeds, hits, total = [], 0, 0
+    given = np.zeros(len(names), dtype=np.int64)  # how often each trial labels a window
     for y in s.poses:
         m = ctx.latent.frames.decode(y[300 + 90 :])
         speeds.append(m.mean_forward_speed())
@@ -151,6 +155,7 @@ def unseen_rows(
         n = len(w) // 40
         labels = labeller.label(w[: n * 40].reshape(n, 40, -1))
         hits += int(np.isin(labels, list(nearest)).sum())
+        given += np.bincount(labels[labels >= 0], minlength=len(names))
         total += n
     v = np.array(speeds)
     ok = np.abs(v - target.speed) <= 0.1 * target.speed
@@ -160,6 +165,11 @@ def unseen_rows(
         f"{v.min():.2f}-{v.max():.2f} (median {np.median(v):.2f}), within 10% for {int(ok.sum())}/{len(v)} "
         f"starts; 40-frame windows labelled {near} (nearest in speed): {hits / max(total, 1):.1%}  "
         f"off-manifold frames {int(s.off_manifold.sum())}"
+    )
+    most = np.argsort(-given)[:3]
+    print(
+        f"{'':<26} labels given most: "
+        + ", ".join(f"{names[k]} ({real.speeds[k]:.2f} m/s) {given[k] / max(total, 1):.1%}" for k in most)
     )
 
 
@@ -386,7 +396,15 @@ def main() -> None:
             print(f"{'stabilization (Fig. 4)':<26} {text}", flush=True)
         if args.unseen is not None:
             unseen_rows(
-                ctx, real, labeller, args.unseen, args.hold, args.confine, args.pose_gate, args.joint_gate
+                ctx,
+                real,
+                labeller,
+                args.unseen,
+                args.hold,
+                args.confine,
+                args.pose_gate,
+                args.joint_gate,
+                speed,
             )
         print(f"  ({time.perf_counter() - t0:.0f} s)")
 

@@ -1119,11 +1119,7 @@ class Driver:
         self._lead[chars] = np.where(w >= 0.5, fast, slow)
         xc = x[torch.as_tensor(chars, device=ctx.device)]
         both = torch.as_tensor(np.stack([slow, fast]), device=ctx.device)
-        past = None
-        if self.speed.align == "trail":  # the state trail_lag frames ago tells the path's direction
-            past = torch.as_tensor(
-                self.span.ago(self.trail_lag)[chars], dtype=torch.float32, device=ctx.device
-            )
+        past = self._trail_past(chars) if self.speed.align == "trail" else None
         rows = list(ctx.tracks.align(xc, both, ctx.track_X, past, self.trail_lag).cpu().numpy())
         if self.speed.align == "phase":
             # the lighter-weighted trial's window at the heavier one's gait phase
@@ -1182,6 +1178,14 @@ class Driver:
         fast[above], w[above] = lead[above], 1.0
         return slow, fast, w
 
+    def _trail_past(self, chars: NDArray[np.int64]) -> torch.Tensor:
+        """These characters' states trail_lag frames ago (len(chars), d), what the pair alignment
+        (SpeedConfig.align and track_align "trail") matches beside the state now: the direction
+        the character's path runs, which the nearest row alone does not tell."""
+        return torch.as_tensor(
+            self.span.ago(self.trail_lag)[chars], dtype=torch.float32, device=self.ctx.device
+        )
+
     def _track_rows(
         self, x: torch.Tensor, chars: Sequence[int], track: NDArray[np.int64]
     ) -> NDArray[np.int64]:
@@ -1190,11 +1194,7 @@ class Driver:
         c = np.asarray(chars, dtype=np.int64)
         if ctx.recipe == "tracking":
             trials = torch.as_tensor(track[c], device=ctx.device)
-            past = None
-            if self.speed.track_align == "trail":  # as for a speed's windows (SpeedConfig.track_align)
-                past = torch.as_tensor(
-                    self.span.ago(self.trail_lag)[c], dtype=torch.float32, device=ctx.device
-                )
+            past = self._trail_past(c) if self.speed.track_align == "trail" else None
             return np.asarray(
                 ctx.tracks.align(x[c], trials, ctx.track_X, past, self.trail_lag).cpu().numpy(),
                 dtype=np.int64,

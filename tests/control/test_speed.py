@@ -713,6 +713,26 @@ def test_a_warped_character_steps_rate_times_dyns_step_and_its_root_rate_times_i
     assert driver.walked_speed()[0] > driver.net_walked.mean()[0]
 
 
+def test_a_stalled_character_at_the_top_has_its_root_steps_left_as_they_are(
+    trained: TrainedDynamics, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Two speed-commanded characters whose top stride the governor makes 1.2 (as if both were held
+    short at the top of the range): 0 walks a gait and has its root's steps lengthened by it, 1 has
+    stalled (its latent span stands still) and has not, as it is not warped: its root would glide on
+    further. The governor's own rule has its test above."""
+    ctx = SynthesisContext(trained.model, trained.latent, recipe="tracking")
+    hist = torch.cat([ctx.history(Start("07_04", 0.3))[None]] * 2)
+    driver = Driver(ctx, hist, speed=SpeedConfig(top_stride=0.2), pose_gate=0.0, joint_gate=0.0)
+    monkeypatch.setattr(driver.span, "moved", lambda: np.array([1e3, 0.0]))
+    monkeypatch.setattr(driver.governor, "top_stride", lambda chars, *_: np.full(len(chars), 1.2))
+    for b in range(2):
+        driver.command(b, SpeedCommand(SpeedTarget.hold(ctx.speeds.high), "fast"))
+    for _ in range(5):
+        driver.step()
+        assert driver.stride.tolist() == [1.2, 1.0]
+        assert driver.rate[1] == 1.0  # nor warped
+
+
 def test_a_frozen_character_is_not_warped_and_the_governor_takes_all_of_its_error(
     trained: TrainedDynamics, monkeypatch: pytest.MonkeyPatch
 ) -> None:

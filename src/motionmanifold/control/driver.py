@@ -1090,7 +1090,9 @@ class Driver:
         gains = np.maximum(self.speed.pull, self.governor.top_pull(blend, command, walked))
         rate = np.where(warping & (gains == 0), self.governor.rate(command, walked), 1.0)
         if self.speed.top_stride > 0:
-            self.stride[chars] = self.governor.top_stride(chars, blend, command, self.walked.mean()[chars])
+            stride = self.governor.top_stride(chars, blend, command, self.walked.mean()[chars])
+            # a stalled gait's root is not lengthened, as it is not warped: it would glide on
+            self.stride[chars] = np.where(walking, stride, 1.0)
         # a stalled gait (not walking) is pulled along the data's path until it walks again, the
         # harder the longer it stays stalled (SpeedConfig.stall_ramp)
         self._stalled[chars] = np.where(walking, 0, self._stalled[chars] + 1)

@@ -332,6 +332,14 @@ def train(
         float | None,
         typer.Option(help="Noise on input latents, in median latent steps (0: the paper's training)."),
     ] = None,
+    track_align: Annotated[
+        str | None,
+        typer.Option(
+            help="Beyond the paper, tracking recipe: how a rollout step's track row is found, trail (by "
+            "the state now and 0.1 s ago, as synthesis aligns a followed trial by default) or nearest "
+            "(the state alone, the recipe as first built)."
+        ),
+    ] = None,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
     seed: Annotated[int, typer.Option(help="Seed (weights, shuffling, dropout).")] = 0,
     resume: Annotated[
@@ -340,7 +348,7 @@ def train(
     force: Annotated[bool, typer.Option(help="Start again over a finished or unfinished training.")] = False,
 ) -> None:
     """Train the dynamics network DYN on a fitted manifold (paper Section 2.2)."""
-    from .dynamics.config import NetworkConfig, recipe_config
+    from .dynamics.config import NetworkConfig, TrackingConfig, recipe_config
     from .dynamics.run import TrainOptions, train_run
     from .errors import MotionManifoldError
 
@@ -348,7 +356,16 @@ def train(
     if predict not in ("delta", "state"):
         raise MotionManifoldError(f"--predict must be delta or state, got {predict!r}")
     net = NetworkConfig(variant=variant, n_control=n_control, predict_delta=predict == "delta")
-    given = {"epochs": epochs, "batch_size": batch_size, "lr": lr, "input_noise": input_noise}
+    given: dict[str, object] = {
+        "epochs": epochs,
+        "batch_size": batch_size,
+        "lr": lr,
+        "input_noise": input_noise,
+    }
+    if track_align is not None:
+        if recipe != "tracking":
+            raise MotionManifoldError("--track-align is an option of --recipe tracking")
+        given["tracking"] = TrackingConfig(align=track_align)
     cfg = recipe_config(
         recipe, rollout=rollout, seed=seed, device=device, **{k: v for k, v in given.items() if v is not None}
     )

@@ -19,6 +19,7 @@ from motionmanifold.dynamics.tracking import (
     DEFAULT,
     HOLD,
     TRANSITION,
+    Samples,
     TrackTable,
     draw_samples,
     rollout_loss,
@@ -151,6 +152,20 @@ def test_a_blend_sample_is_trained_toward_the_blend_of_the_two_tracks(latent: La
     assert float(loss_both[1]) < 0.5 * float(loss_alone[1])
 
 
+def _on_track_holds(latent: LatentSpace, table: TrackTable, count: int) -> Samples:
+    """Hold samples (of ``count`` drawn) whose whole rollout stays inside their trial's training
+    part, each following its own trial's track."""
+    g = torch.Generator().manual_seed(1)
+    s = draw_samples(latent.frames.bounds, count, QUICK.warmup, SMALL.n_control, QUICK, g, 0.2)
+    hi = torch.as_tensor(latent.frames.bounds[1:])[table.trial_of[s.start]]
+    lo = torch.as_tensor(latent.frames.bounds[:-1])[table.trial_of[s.start]]
+    cut = hi - torch.round(0.2 * (hi - lo)).long()
+    keep = s.start + QUICK.warmup + QUICK.horizon + 1 < cut
+    assert int(keep.sum()) >= 32
+    start = s.start[keep]
+    return replace(s, start=start, mode=torch.full_like(start, HOLD), track=table.trial_of[start])
+
+
 def test_rollout_loss_rewards_following_the_track(latent: LatentSpace) -> None:
     """With every step of the rollout replaced by the track's successor the latent and step terms
     vanish; the untrained network's rollouts cost much more. Both through the same loss code."""
@@ -159,18 +174,9 @@ def test_rollout_loss_rewards_following_the_track(latent: LatentSpace) -> None:
     dec = decoder_in(latent.decoder, "float64")
     tables = FrameTables.build(latent, CPU)
     table = TrackTable.build(latent.frames.bounds, SMALL.n_control, CPU, 0.2)
-    g = torch.Generator().manual_seed(1)
-    s = draw_samples(latent.frames.bounds, 256, QUICK.warmup, SMALL.n_control, QUICK, g, 0.2)
     # samples whose whole rollout stays on track rows (inside the training part): there the
     # oracle's nearest row is the frame itself, and its successor the true next frame
-    hi = torch.as_tensor(latent.frames.bounds[1:])[table.trial_of[s.start]]
-    lo = torch.as_tensor(latent.frames.bounds[:-1])[table.trial_of[s.start]]
-    cut = hi - torch.round(0.2 * (hi - lo)).long()
-    keep = s.start + QUICK.warmup + QUICK.horizon + 1 < cut
-    assert int(keep.sum()) >= 32
-    s = replace(
-        s, start=s.start[keep], mode=torch.full_like(s.mode[keep], HOLD), track=table.trial_of[s.start[keep]]
-    )
+    s = _on_track_holds(latent, table, 256)
     args = (tables, table, s, QUICK, 0.1, median_step(latent), median_pose_step(latent))
     with torch.no_grad():
         untrained = rollout_loss(model, dec, *args)
@@ -201,6 +207,46 @@ def test_rollout_loss_rewards_following_the_track(latent: LatentSpace) -> None:
     assert 0.0 <= added_perfect < 0.2 * added_untrained
 
 
+def test_rollout_aligns_by_the_pair_of_states_when_asked(latent: LatentSpace) -> None:
+    """With a lag (TrackingConfig.align "trail") every rollout step's track row is found by the
+    state now and the input state ``lag`` frames before it (the teacher-forced frames first, then
+    the rollout's own states), as synthesis's pair alignment does; without one by the state alone."""
+    tables = FrameTables.build(latent, CPU)
+    base = TrackTable.build(latent.frames.bounds, SMALL.n_control, CPU, 0.2)
+    calls: list[tuple[torch.Tensor, torch.Tensor | None, int]] = []
+
+    class Recording(TrackTable):
+        def align(self, x, trials, X, past=None, lag=0):  # type: ignore[no-untyped-def]
+            calls.append((x.clone(), None if past is None else past.clone(), lag))
+            return super().align(x, trials, X, past, lag)
+
+    table = Recording(base.allowed, base.history, base.trial_of)
+    s = _on_track_holds(latent, table, 128)
+    start = s.start
+
+    class Oracle(DYN):
+        """Steps along the data, so that the state lag frames ago is known: X[start + i - lag]."""
+
+        def head(self, q: torch.Tensor, keys: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+            return tables.X[base.align(x, table.trial_of[start], tables.X) + 1]
+
+    oracle = Oracle(latent.dim, latent.pose_dim, SMALL).eval()
+    args = (tables, table, s, QUICK, 0.1, median_step(latent), median_pose_step(latent))
+    lag = 2
+    with torch.no_grad():
+        rollout_loss(oracle, decoder_in(latent.decoder, "float64"), *args, lag=lag)
+    assert len(calls) == QUICK.horizon
+    for k, (x, past, used) in enumerate(calls):
+        i = QUICK.warmup + k  # the step's input is frame start + i
+        assert used == lag and past is not None
+        assert torch.allclose(x, tables.X[start + i])
+        assert torch.allclose(past, tables.X_in[start + i - lag])
+    calls.clear()
+    with torch.no_grad():
+        rollout_loss(oracle, decoder_in(latent.decoder, "float64"), *args)
+    assert all(past is None and used == 0 for _, past, used in calls)
+
+
 def test_tracking_training_learns_and_resumes_exactly(latent: LatentSpace, tmp_path: Path) -> None:
     cfg = recipe_config("tracking", epochs=4, batch_size=16, lr=3e-3, tracking=QUICK, validation_fraction=0.2)
     _, log = train(latent, SMALL, cfg, tmp_path / "a")
@@ -213,6 +259,17 @@ def test_tracking_training_learns_and_resumes_exactly(latent: LatentSpace, tmp_p
     m_a = torch.load(tmp_path / "a" / "model.pt", weights_only=True)["model"]
     for k, v in m_b.state_dict().items():
         assert torch.equal(v, m_a[k]), k
+
+
+def test_tracking_training_by_the_pair_of_states(latent: LatentSpace, tmp_path: Path) -> None:
+    """align "trail" trains (its held-out rollout loss falls too) and differs from "nearest"."""
+    pair = replace(QUICK, align="trail")
+    cfg = recipe_config("tracking", epochs=8, batch_size=16, lr=3e-3, tracking=pair, validation_fraction=0.2)
+    _, log = train(latent, SMALL, cfg, tmp_path / "pair")
+    assert all(np.isfinite(e.val_rollout) for e in log)
+    assert log[-1].val_rollout < 0.9 * log[0].val_rollout
+    _, near = train(latent, SMALL, replace(cfg, epochs=1, tracking=QUICK), tmp_path / "nearest")
+    assert log[0].train_loss != near[0].train_loss
 
 
 def test_recipes_live_side_by_side(manifold: Manifold, tmp_path: Path) -> None:
@@ -237,6 +294,10 @@ def test_bad_recipe_options() -> None:
         TrackingConfig(transition_share=0.8, default_share=0.5)
     with pytest.raises(MotionManifoldError, match="horizon"):
         TrackingConfig(horizon=0)
+    with pytest.raises(MotionManifoldError, match="align must be nearest or trail"):
+        TrackingConfig(align="phase")
+    with pytest.raises(MotionManifoldError, match="trail > 0"):
+        TrackingConfig(align="trail", trail=0.0)
     # a checkpoint's options read back, tracking sub-options included
     cfg = recipe_config("tracking", tracking=QUICK)
     assert TrainConfig.from_dict(cfg.as_dict()) == cfg

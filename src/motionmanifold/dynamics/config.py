@@ -55,6 +55,15 @@ class TrackingConfig:
     # a trial next to p in speed, with a random weight (what speed control feeds, control/speed.py);
     # taken from the hold share. 0 draws no extra random numbers (earlier trainings reproduce)
     blend_share: float = 0.0
+    # beyond the recipe as first built: how a rollout step's track row is found. "nearest": the
+    # row nearest the state (the rule above); "trail": the row whose pair (X[r - lag], X[r]) is
+    # nearest the state now and ``trail`` seconds ago, synthesis's SpeedConfig track_align
+    # "trail" (the default there), so that training and synthesis align alike. Not the default:
+    # on subject 07 the own gait under default control kept stride and cadence for 9 and 10 of 12
+    # trials (0 and 1), but the paper's transition kept 130 of 400 (146) and on subject 16 walk ->
+    # run took 2.93 s to settle (0.88; aim 2); one training each (README, "The aligned pair")
+    align: str = "nearest"
+    trail: float = 0.1
     samples_per_epoch: int = 2048
     grad_clip: float = 1.0  # max gradient norm (rollouts through many steps can spike)
 
@@ -70,6 +79,10 @@ class TrackingConfig:
             raise MotionManifoldError("tracking: step weights must be >= 0")
         if self.samples_per_epoch < 1 or self.grad_clip <= 0:
             raise MotionManifoldError("tracking: samples per epoch must be >= 1 and grad_clip > 0")
+        if self.align not in ("nearest", "trail") or not self.trail > 0:
+            raise MotionManifoldError(
+                f"tracking: align must be nearest or trail (trail > 0 s), got {self.align!r}, {self.trail}"
+            )
 
 
 @dataclass(frozen=True)

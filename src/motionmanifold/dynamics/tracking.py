@@ -10,7 +10,12 @@ control barely steers). This recipe changes what DYN is trained to do, not the n
   at q's row r nearest to x (among rows that have a successor), clamped at the trial's start as in
   :func:`.data.history_index`. It is re-aligned at every step (closed loop), in training and in
   synthesis alike, so the window always sits where the character is; the paper's own-history
-  control is the special case where the nearest row is the current frame itself. (Tried and
+  control is the special case where the nearest row is the current frame itself. With
+  ``TrackingConfig.align = "trail"`` the row is the one whose pair of states (r - lag, r) lies
+  nearest the character's states ``trail`` seconds ago and now, the rule synthesis aligns a
+  followed trial by (``SpeedConfig.track_align``): where a trial's path passes near another part of
+  itself at another gait phase, the nearest row jumps there and back, the state before it tells
+  which way the path runs. (Tried and
   dropped: the n states *after* r, which hold the target itself. DYN then learnt to copy the
   window, and at the end of a trial, where no row has n successors, the character stopped: a held
   07_04 froze, and default control left the manifold, after 8 epochs.)
@@ -173,11 +178,14 @@ def rollout_loss(
     pose_weight: float,
     step_scale: float,
     pose_scale: float,
+    lag: int = 0,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(loss, latent term, pose term) of a batch of rollout samples. The latent and step terms are
     in units of the data's median squared latent step ``step_scale``^2, the pose term in units of
     its median squared pose step ``pose_scale``, so that an error of one typical frame-to-frame step
-    costs 1 in either space (and ``pose_weight``, eq. 11's lambda, does not depend on the scales)."""
+    costs 1 in either space (and ``pose_weight``, eq. 11's lambda, does not depend on the scales).
+    ``lag`` > 0: the track rows are aligned by the pair of states (the state now and ``lag``
+    frames ago; TrackingConfig.align "trail"), 0 by the state alone."""
     dev = tables.X.device
     X, Y = tables.X, tables.Y
     start, track, mode = samples.start.to(dev), samples.track.to(dev), samples.mode.to(dev)
@@ -192,6 +200,8 @@ def rollout_loss(
     own = mode == DEFAULT
     own_idx = torch.nonzero(own).squeeze(1)
     hist_e = e_rows[table.history[start]]  # (B, n, E): own history up to the first input
+    # the input states of the same frames, what the pair alignment reads its past state from
+    hist_x = tables.X_in[table.history[start]] if lag > 0 else None
     x, e_x = tables.X_in[start], e_rows[start]
     y = tables.FX_in[start]
     h: torch.Tensor | None = None
@@ -209,7 +219,8 @@ def rollout_loss(
             target_x, target_y, prev = X[rows + 1], Y[rows + 1], X[rows]
             w_pos = torch.ones(B, device=dev)
         else:
-            rows = table.align(x, track, X)
+            past = None if hist_x is None else hist_x[:, -1 - lag]
+            rows = table.align(x, track, X, past, lag)
             e_c = e_rows[table.history[rows]]
             if len(own_idx):  # default control: the character's own latest states
                 e_c = e_c.index_copy(0, own_idx, hist_e[own_idx])
@@ -218,7 +229,7 @@ def rollout_loss(
                 # the blend of the two windows, in Theta's embedding (Psi's input projection is
                 # affine in it, so this is speed control's "projections" blend), and of their
                 # successors as the target
-                rows2 = table.align(x[blend_idx], second, X)
+                rows2 = table.align(x[blend_idx], second, X, None if past is None else past[blend_idx], lag)
                 wb = weight[:, None]
                 e_c = e_c.index_copy(
                     0, blend_idx, torch.lerp(e_c[blend_idx], e_rows[table.history[rows2]], wb[..., None])
@@ -255,6 +266,8 @@ def rollout_loss(
         else:
             x, e_x, y = x_next, model.theta(x_next, y_next), y_next
         hist_e = torch.cat([hist_e[:, 1:], e_x.unsqueeze(1)], dim=1)
+        if hist_x is not None:
+            hist_x = torch.cat([hist_x[:, 1:], x.detach().unsqueeze(1)], dim=1)
     latent = lat_sum / weight_sum
     pose = pose_sum / weight_sum / pose_scale
     step = step_sum / weight_sum

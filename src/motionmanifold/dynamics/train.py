@@ -286,6 +286,9 @@ def _tracking_epoch(
     table = TrackTable.build(bounds, net.n_control, device, cfg.validation_fraction)
     scale = median_step(latent)
     pose_scale = median_pose_step(latent)
+    # TrackingConfig.align "trail": the pair alignment's lag in frames, as synthesis computes it
+    # (control/driver.py's trail_lag from SpeedConfig.trail)
+    lag = min(max(1, round(tc.trail * latent.frames.fps)), net.n_control - 1) if tc.align == "trail" else 0
     gen = torch.Generator().manual_seed(cfg.seed)
     val = draw_samples(bounds, 256, tc.warmup, net.n_control, tc, gen, cfg.validation_fraction, held_out=True)
 
@@ -307,7 +310,7 @@ def _tracking_epoch(
             size = min(cfg.batch_size, tc.samples_per_epoch - b * cfg.batch_size)
             samples = draw_samples(bounds, size, tc.warmup, net.n_control, tc, g, cfg.validation_fraction)
             terms = rollout_loss(
-                state.model, decoder, inputs, table, samples, tc, cfg.pose_weight, scale, pose_scale
+                state.model, decoder, inputs, table, samples, tc, cfg.pose_weight, scale, pose_scale, lag
             )
             _optimize(state, terms[0], epoch, tc.grad_clip)
             sums += torch.tensor([float(t.detach()) for t in terms], dtype=torch.float64) * size
@@ -315,7 +318,9 @@ def _tracking_epoch(
                 batch_progress(b + 1, n_batches, float(terms[0].detach()))
         state.model.eval()
         with torch.no_grad():
-            v = rollout_loss(state.model, decoder, tables, table, val, tc, cfg.pose_weight, scale, pose_scale)
+            v = rollout_loss(
+                state.model, decoder, tables, table, val, tc, cfg.pose_weight, scale, pose_scale, lag
+            )
         return sums / tc.samples_per_epoch, float(v[0])
 
     return epoch_fn

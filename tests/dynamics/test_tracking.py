@@ -22,6 +22,7 @@ from motionmanifold.dynamics.tracking import (
     Samples,
     TrackTable,
     draw_samples,
+    pair_lag,
     rollout_loss,
 )
 from motionmanifold.dynamics.train import median_pose_step, median_step, train
@@ -245,6 +246,8 @@ def test_rollout_aligns_by_the_pair_of_states_when_asked(latent: LatentSpace) ->
     with torch.no_grad():
         rollout_loss(oracle, decoder_in(latent.decoder, "float64"), *args)
     assert all(past is None and used == 0 for _, past, used in calls)
+    # the lag training and synthesis share: trail seconds in frames, within 1 .. n - 1
+    assert pair_lag(0.1, 60.0, 10) == 6 and pair_lag(0.1, 60.0, 4) == 3 and pair_lag(0.001, 60.0, 10) == 1
 
 
 def test_tracking_training_learns_and_resumes_exactly(latent: LatentSpace, tmp_path: Path) -> None:

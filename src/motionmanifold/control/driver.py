@@ -30,6 +30,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from ..dynamics.tracking import pair_lag
 from ..errors import MotionManifoldError
 from ..features.pose import FORWARD, LATERAL, YAW_RATE
 from .cadence import PhaseMeter, StrideRates, cadence_update
@@ -207,7 +208,7 @@ class Driver:
         self.span = LatentSpan(torch.as_tensor(history).double().cpu().numpy(), span)
         self._span_data = span_moved(ctx.latent.X, ctx.latent.frames.bounds, span)
         # SpeedConfig.trail in frames: the span keeps that far back, a track row's window as far
-        self.trail_lag = min(max(1, round(self.speed.trail * fps)), ctx.n - 1, span)
+        self.trail_lag = min(pair_lag(self.speed.trail, fps, ctx.n), span)
         # SpeedConfig.pace: the data's step lengths, and the length of DYN's own step at each
         # character's last step (NaN: not known yet), what a warped step is rescaled by
         self._pace = DataPace(ctx.latent.X, ctx.latent.frames.bounds) if self.speed.pace > 0 else None

@@ -109,6 +109,14 @@ class TrackTable:
         return d2.argmin(dim=-1)
 
 
+def pair_lag(trail: float, fps: float, n: int) -> int:
+    """The pair alignment's lag in frames (TrackTable.align's ``lag``): ``trail`` seconds at
+    ``fps``, at least 1 and at most n - 1 (the control window's reach). Training
+    (TrackingConfig.trail) and synthesis (SpeedConfig.trail) both take it from here, so that they
+    align alike."""
+    return min(max(1, round(trail * fps)), n - 1)
+
+
 @dataclass(frozen=True, eq=False)
 class Samples:
     """A batch of rollout samples: start rows (B,) (the first warm-up input), the trial whose track

@@ -24,7 +24,7 @@ from .config import NetworkConfig, TrainConfig
 from .data import FrameTables, Windows, make_windows
 from .latent import LatentSpace, PoseDecoder, decoder_in
 from .network import DYN
-from .tracking import TrackTable, draw_samples, rollout_loss
+from .tracking import TrackTable, draw_samples, pair_lag, rollout_loss
 
 CHECKPOINT = "checkpoint.pt"
 MODEL = "model.pt"
@@ -286,9 +286,8 @@ def _tracking_epoch(
     table = TrackTable.build(bounds, net.n_control, device, cfg.validation_fraction)
     scale = median_step(latent)
     pose_scale = median_pose_step(latent)
-    # TrackingConfig.align "trail": the pair alignment's lag in frames, as synthesis computes it
-    # (control/driver.py's trail_lag from SpeedConfig.trail)
-    lag = min(max(1, round(tc.trail * latent.frames.fps)), net.n_control - 1) if tc.align == "trail" else 0
+    # TrackingConfig.align "trail": the pair alignment's lag in frames (0: the nearest row alone)
+    lag = pair_lag(tc.trail, latent.frames.fps, net.n_control) if tc.align == "trail" else 0
     gen = torch.Generator().manual_seed(cfg.seed)
     val = draw_samples(bounds, 256, tc.warmup, net.n_control, tc, gen, cfg.validation_fraction, held_out=True)
 

@@ -336,8 +336,9 @@ def train(
         str | None,
         typer.Option(
             help="Beyond the paper, tracking recipe: how a rollout step's track row is found, trail (by "
-            "the state now and 0.1 s ago, as synthesis aligns a followed trial by default) or nearest "
-            "(the state alone, the recipe as first built)."
+            "the state now and 0.1 s ago, as synthesis aligns a followed trial by default), nearest "
+            "(the state alone, the recipe as first built) or trail-default (trail for the samples under "
+            "default control, nearest for the others)."
         ),
     ] = None,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",

@@ -213,7 +213,11 @@ def test_train_cli_bad_input(run_dir: Path) -> None:
     r = cli(str(run_dir), "--recipe", "paper", "--track-align", "trail")
     assert r.returncode == 2 and "--track-align is an option of --recipe tracking" in r.stderr
     r = cli(str(run_dir), "--track-align", "phase")
-    assert r.returncode == 2 and "align must be nearest or trail" in r.stderr and "Traceback" not in r.stderr
+    assert (
+        r.returncode == 2
+        and "align must be nearest, trail or trail-default" in r.stderr
+        and "Traceback" not in r.stderr
+    )
     for recipe in ("paper", "tracking"):
         folder = dynamics_dir(run_dir, "full", recipe)
         folder.mkdir()

@@ -18,6 +18,7 @@ from motionmanifold.dynamics.tracking import (
     BLEND,
     DEFAULT,
     HOLD,
+    PAIR_MODES,
     TRANSITION,
     Samples,
     TrackTable,
@@ -246,6 +247,28 @@ def test_rollout_aligns_by_the_pair_of_states_when_asked(latent: LatentSpace) ->
     with torch.no_grad():
         rollout_loss(oracle, decoder_in(latent.decoder, "float64"), *args)
     assert all(past is None and used == 0 for _, past, used in calls)
+    # align "trail-default": the default-control samples by the pair, the others by the state alone
+    calls.clear()
+    mode = torch.where(torch.arange(len(start)) % 2 == 1, DEFAULT, HOLD)
+    mixed = Samples(start, s.track, mode, s.second, s.weight)
+    own = torch.nonzero(mode == DEFAULT).squeeze(1)
+    args_m = (tables, table, mixed, QUICK, 0.1, median_step(latent), median_pose_step(latent))
+    with torch.no_grad():
+        rollout_loss(
+            oracle,
+            decoder_in(latent.decoder, "float64"),
+            *args_m,
+            lag=lag,
+            pair_modes=PAIR_MODES["trail-default"],
+        )
+    assert len(calls) == 2 * QUICK.horizon
+    for k in range(QUICK.horizon):
+        i = QUICK.warmup + k
+        (x_all, past_all, _), (x_own, past_own, used) = calls[2 * k], calls[2 * k + 1]
+        assert past_all is None and torch.allclose(x_all, tables.X[start + i])
+        assert used == lag and past_own is not None
+        assert torch.allclose(x_own, tables.X[start[own] + i])
+        assert torch.allclose(past_own, tables.X_in[start[own] + i - lag])
     # the lag training and synthesis share: trail seconds in frames, within 1 .. n - 1
     assert pair_lag(0.1, 60.0, 10) == 6 and pair_lag(0.1, 60.0, 4) == 3 and pair_lag(0.001, 60.0, 10) == 1
 
@@ -265,7 +288,8 @@ def test_tracking_training_learns_and_resumes_exactly(latent: LatentSpace, tmp_p
 
 
 def test_tracking_training_by_the_pair_of_states(latent: LatentSpace, tmp_path: Path) -> None:
-    """align "trail" trains (its held-out rollout loss falls too) and differs from "nearest"."""
+    """align "trail" trains (its held-out rollout loss falls too) and differs from "nearest";
+    "trail-default" (the pair for the default-control samples only) differs from both."""
     pair = replace(QUICK, align="trail")
     cfg = recipe_config("tracking", epochs=8, batch_size=16, lr=3e-3, tracking=pair, validation_fraction=0.2)
     _, log = train(latent, SMALL, cfg, tmp_path / "pair")
@@ -273,6 +297,10 @@ def test_tracking_training_by_the_pair_of_states(latent: LatentSpace, tmp_path: 
     assert log[-1].val_rollout < 0.9 * log[0].val_rollout
     _, near = train(latent, SMALL, replace(cfg, epochs=1, tracking=QUICK), tmp_path / "nearest")
     assert log[0].train_loss != near[0].train_loss
+    own = replace(QUICK, align="trail-default")
+    _, mixed = train(latent, SMALL, replace(cfg, epochs=1, tracking=own), tmp_path / "mixed")
+    assert np.isfinite(mixed[0].val_rollout)
+    assert mixed[0].train_loss not in (log[0].train_loss, near[0].train_loss)
 
 
 def test_recipes_live_side_by_side(manifold: Manifold, tmp_path: Path) -> None:
@@ -297,7 +325,7 @@ def test_bad_recipe_options() -> None:
         TrackingConfig(transition_share=0.8, default_share=0.5)
     with pytest.raises(MotionManifoldError, match="horizon"):
         TrackingConfig(horizon=0)
-    with pytest.raises(MotionManifoldError, match="align must be nearest or trail"):
+    with pytest.raises(MotionManifoldError, match="align must be nearest, trail or trail-default"):
         TrackingConfig(align="phase")
     with pytest.raises(MotionManifoldError, match="trail > 0"):
         TrackingConfig(align="trail", trail=0.0)

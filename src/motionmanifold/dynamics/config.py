@@ -61,7 +61,9 @@ class TrackingConfig:
     # "trail" (the default there), so that training and synthesis align alike. Not the default:
     # on subject 07 the own gait under default control kept stride and cadence for 9 and 10 of 12
     # trials (0 and 1), but the paper's transition kept 130 of 400 (146) and on subject 16 walk ->
-    # run took 2.93 s to settle (0.88; aim 2); one training each (README, "The aligned pair")
+    # run took 2.93 s to settle (0.88; aim 2); one training each (README, "The aligned pair").
+    # "trail-default": the pair for the default-control samples only, the nearest row for the others
+    # (tracking.PAIR_MODES)
     align: str = "nearest"
     trail: float = 0.1
     samples_per_epoch: int = 2048
@@ -79,9 +81,10 @@ class TrackingConfig:
             raise MotionManifoldError("tracking: step weights must be >= 0")
         if self.samples_per_epoch < 1 or self.grad_clip <= 0:
             raise MotionManifoldError("tracking: samples per epoch must be >= 1 and grad_clip > 0")
-        if self.align not in ("nearest", "trail") or not self.trail > 0:
+        if self.align not in ("nearest", "trail", "trail-default") or not self.trail > 0:
             raise MotionManifoldError(
-                f"tracking: align must be nearest or trail (trail > 0 s), got {self.align!r}, {self.trail}"
+                "tracking: align must be nearest, trail or trail-default (trail > 0 s), "
+                f"got {self.align!r}, {self.trail}"
             )
 
 

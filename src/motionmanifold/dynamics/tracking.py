@@ -15,7 +15,7 @@ control barely steers). This recipe changes what DYN is trained to do, not the n
   nearest the character's states ``trail`` seconds ago and now, the rule synthesis aligns a
   followed trial by (``SpeedConfig.track_align``): where a trial's path passes near another part of
   itself at another gait phase, the nearest row jumps there and back, the state before it tells
-  which way the path runs. (Tried and
+  which way the path runs; ``"trail-default"`` aligns so the default-control samples only. (Tried and
   dropped: the n states *after* r, which hold the target itself. DYN then learnt to copy the
   window, and at the end of a trial, where no row has n successors, the character stopped: a held
   07_04 froze, and default control left the manifold, after 8 epochs.)
@@ -53,6 +53,16 @@ from .network import DYN
 
 # control modes of a rollout sample
 HOLD, TRANSITION, DEFAULT, BLEND = 0, 1, 2, 3
+# TrackingConfig.align: the modes whose track rows the pair of states aligns (the others: the
+# nearest row). "trail-default" pairs the default-control samples only, whose target is the start
+# trial's own cycle ("keep walking like this", where the gait's phase is what counts), and leaves
+# hold and transition on the nearest row, which trained the faster transitions (README, "The
+# aligned pair")
+PAIR_MODES: dict[str, tuple[int, ...]] = {
+    "nearest": (),
+    "trail": (HOLD, TRANSITION, DEFAULT, BLEND),
+    "trail-default": (DEFAULT,),
+}
 
 
 @dataclass(frozen=True, eq=False)
@@ -187,13 +197,15 @@ def rollout_loss(
     step_scale: float,
     pose_scale: float,
     lag: int = 0,
+    pair_modes: tuple[int, ...] = PAIR_MODES["trail"],
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(loss, latent term, pose term) of a batch of rollout samples. The latent and step terms are
     in units of the data's median squared latent step ``step_scale``^2, the pose term in units of
     its median squared pose step ``pose_scale``, so that an error of one typical frame-to-frame step
     costs 1 in either space (and ``pose_weight``, eq. 11's lambda, does not depend on the scales).
     ``lag`` > 0: the track rows are aligned by the pair of states (the state now and ``lag``
-    frames ago; TrackingConfig.align "trail"), 0 by the state alone."""
+    frames ago; TrackingConfig.align "trail") for the samples whose mode is in ``pair_modes``
+    (PAIR_MODES), the others and every sample with ``lag`` 0 by the state alone."""
     dev = tables.X.device
     X, Y = tables.X, tables.Y
     start, track, mode = samples.start.to(dev), samples.track.to(dev), samples.mode.to(dev)
@@ -208,8 +220,12 @@ def rollout_loss(
     own = mode == DEFAULT
     own_idx = torch.nonzero(own).squeeze(1)
     hist_e = e_rows[table.history[start]]  # (B, n, E): own history up to the first input
-    # the input states of the same frames, what the pair alignment reads its past state from
-    hist_x = tables.X_in[table.history[start]] if lag > 0 else None
+    # the samples aligned by the pair, and the input states of the same frames, what the pair
+    # alignment reads its past state from
+    paired = torch.isin(mode, torch.as_tensor(pair_modes, dtype=mode.dtype, device=dev))
+    pair_idx = torch.nonzero(paired).squeeze(1) if lag > 0 else paired.new_zeros(0, dtype=torch.long)
+    all_paired = len(pair_idx) == B
+    hist_x = tables.X_in[table.history[start]] if len(pair_idx) else None
     x, e_x = tables.X_in[start], e_rows[start]
     y = tables.FX_in[start]
     h: torch.Tensor | None = None
@@ -228,7 +244,12 @@ def rollout_loss(
             w_pos = torch.ones(B, device=dev)
         else:
             past = None if hist_x is None else hist_x[:, -1 - lag]
-            rows = table.align(x, track, X, past, lag)
+            if past is None or all_paired:
+                rows = table.align(x, track, X, past, lag)
+            else:  # some by the pair, the rest by the state alone
+                rows = table.align(x, track, X).index_copy(
+                    0, pair_idx, table.align(x[pair_idx], track[pair_idx], X, past[pair_idx], lag)
+                )
             e_c = e_rows[table.history[rows]]
             if len(own_idx):  # default control: the character's own latest states
                 e_c = e_c.index_copy(0, own_idx, hist_e[own_idx])
@@ -237,7 +258,8 @@ def rollout_loss(
                 # the blend of the two windows, in Theta's embedding (Psi's input projection is
                 # affine in it, so this is speed control's "projections" blend), and of their
                 # successors as the target
-                rows2 = table.align(x[blend_idx], second, X, None if past is None else past[blend_idx], lag)
+                past2 = past[blend_idx] if past is not None and BLEND in pair_modes else None
+                rows2 = table.align(x[blend_idx], second, X, past2, lag)
                 wb = weight[:, None]
                 e_c = e_c.index_copy(
                     0, blend_idx, torch.lerp(e_c[blend_idx], e_rows[table.history[rows2]], wb[..., None])

@@ -24,7 +24,7 @@ from .config import NetworkConfig, TrainConfig
 from .data import FrameTables, Windows, make_windows
 from .latent import LatentSpace, PoseDecoder, decoder_in
 from .network import DYN
-from .tracking import TrackTable, draw_samples, pair_lag, rollout_loss
+from .tracking import PAIR_MODES, TrackTable, draw_samples, pair_lag, rollout_loss
 
 CHECKPOINT = "checkpoint.pt"
 MODEL = "model.pt"
@@ -287,7 +287,9 @@ def _tracking_epoch(
     scale = median_step(latent)
     pose_scale = median_pose_step(latent)
     # TrackingConfig.align "trail": the pair alignment's lag in frames (0: the nearest row alone)
-    lag = pair_lag(tc.trail, latent.frames.fps, net.n_control) if tc.align == "trail" else 0
+    # and the modes of the samples it aligns (tracking.PAIR_MODES)
+    lag = pair_lag(tc.trail, latent.frames.fps, net.n_control) if tc.align != "nearest" else 0
+    align = (lag, PAIR_MODES[tc.align])
     gen = torch.Generator().manual_seed(cfg.seed)
     val = draw_samples(bounds, 256, tc.warmup, net.n_control, tc, gen, cfg.validation_fraction, held_out=True)
 
@@ -309,7 +311,7 @@ def _tracking_epoch(
             size = min(cfg.batch_size, tc.samples_per_epoch - b * cfg.batch_size)
             samples = draw_samples(bounds, size, tc.warmup, net.n_control, tc, g, cfg.validation_fraction)
             terms = rollout_loss(
-                state.model, decoder, inputs, table, samples, tc, cfg.pose_weight, scale, pose_scale, lag
+                state.model, decoder, inputs, table, samples, tc, cfg.pose_weight, scale, pose_scale, *align
             )
             _optimize(state, terms[0], epoch, tc.grad_clip)
             sums += torch.tensor([float(t.detach()) for t in terms], dtype=torch.float64) * size
@@ -318,7 +320,7 @@ def _tracking_epoch(
         state.model.eval()
         with torch.no_grad():
             v = rollout_loss(
-                state.model, decoder, tables, table, val, tc, cfg.pose_weight, scale, pose_scale, lag
+                state.model, decoder, tables, table, val, tc, cfg.pose_weight, scale, pose_scale, *align
             )
         return sums / tc.samples_per_epoch, float(v[0])
 

@@ -15,7 +15,7 @@ control barely steers). This recipe changes what DYN is trained to do, not the n
   nearest the character's states ``trail`` seconds ago and now, the rule synthesis aligns a
   followed trial by (``SpeedConfig.track_align``): where a trial's path passes near another part of
   itself at another gait phase, the nearest row jumps there and back, the state before it tells
-  which way the path runs; ``"trail-default"`` aligns so the default-control samples only. (Tried and
+  which way the path runs; ``"trail-default"`` aligns only the default-control samples so. (Tried and
   dropped: the n states *after* r, which hold the target itself. DYN then learnt to copy the
   window, and at the end of a trial, where no row has n successors, the character stopped: a held
   07_04 froze, and default control left the manifold, after 8 epochs.)

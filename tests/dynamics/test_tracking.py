@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 import torch
 
-from motionmanifold.dynamics.config import NetworkConfig, TrackingConfig, TrainConfig, recipe_config
+from motionmanifold.dynamics.config import (
+    TRACK_ALIGNS,
+    NetworkConfig,
+    TrackingConfig,
+    TrainConfig,
+    recipe_config,
+)
 from motionmanifold.dynamics.data import FrameTables, history_index
 from motionmanifold.dynamics.latent import LatentSpace, decoder_in
 from motionmanifold.dynamics.network import DYN
@@ -252,6 +258,7 @@ def test_rollout_aligns_by_the_pair_of_states_when_asked(latent: LatentSpace) ->
     mode = torch.where(torch.arange(len(start)) % 2 == 1, DEFAULT, HOLD)
     mixed = Samples(start, s.track, mode, s.second, s.weight)
     own = torch.nonzero(mode == DEFAULT).squeeze(1)
+    others = torch.nonzero(mode != DEFAULT).squeeze(1)
     args_m = (tables, table, mixed, QUICK, 0.1, median_step(latent), median_pose_step(latent))
     with torch.no_grad():
         rollout_loss(
@@ -261,14 +268,17 @@ def test_rollout_aligns_by_the_pair_of_states_when_asked(latent: LatentSpace) ->
             lag=lag,
             pair_modes=PAIR_MODES["trail-default"],
         )
+    # each sample aligned once a step: the paired subset, then the rest
     assert len(calls) == 2 * QUICK.horizon
     for k in range(QUICK.horizon):
         i = QUICK.warmup + k
-        (x_all, past_all, _), (x_own, past_own, used) = calls[2 * k], calls[2 * k + 1]
-        assert past_all is None and torch.allclose(x_all, tables.X[start + i])
+        (x_own, past_own, used), (x_rest, past_rest, _) = calls[2 * k], calls[2 * k + 1]
+        assert past_rest is None and torch.allclose(x_rest, tables.X[start[others] + i])
         assert used == lag and past_own is not None
         assert torch.allclose(x_own, tables.X[start[own] + i])
         assert torch.allclose(past_own, tables.X_in[start[own] + i - lag])
+    # every align value of TrackingConfig has its paired modes, and no other
+    assert tuple(PAIR_MODES) == TRACK_ALIGNS
     # the lag training and synthesis share: trail seconds in frames, within 1 .. n - 1
     assert pair_lag(0.1, 60.0, 10) == 6 and pair_lag(0.1, 60.0, 4) == 3 and pair_lag(0.001, 60.0, 10) == 1
 

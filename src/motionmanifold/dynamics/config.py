@@ -10,6 +10,8 @@ VARIANTS = ("full", "no-attention", "no-gplvm")
 # how DYN is trained: "paper" is eq. 11 with the window's own history as control (Section 2.2);
 # "tracking" trains it to follow a control track (see dynamics/tracking.py)
 RECIPES = ("paper", "tracking")
+# TrackingConfig.align's values; tracking.PAIR_MODES says which samples each aligns by the pair
+TRACK_ALIGNS = ("nearest", "trail", "trail-default")
 
 
 @dataclass(frozen=True)
@@ -81,10 +83,10 @@ class TrackingConfig:
             raise MotionManifoldError("tracking: step weights must be >= 0")
         if self.samples_per_epoch < 1 or self.grad_clip <= 0:
             raise MotionManifoldError("tracking: samples per epoch must be >= 1 and grad_clip > 0")
-        if self.align not in ("nearest", "trail", "trail-default") or not self.trail > 0:
+        if self.align not in TRACK_ALIGNS or not self.trail > 0:
             raise MotionManifoldError(
-                "tracking: align must be nearest, trail or trail-default (trail > 0 s), "
-                f"got {self.align!r}, {self.trail}"
+                f"tracking: align must be {', '.join(TRACK_ALIGNS[:-1])} or {TRACK_ALIGNS[-1]} "
+                f"(trail > 0 s), got {self.align!r}, {self.trail}"
             )
 
 

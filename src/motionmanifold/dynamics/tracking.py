@@ -225,6 +225,7 @@ def rollout_loss(
     paired = torch.isin(mode, torch.as_tensor(pair_modes, dtype=mode.dtype, device=dev))
     pair_idx = torch.nonzero(paired).squeeze(1) if lag > 0 else paired.new_zeros(0, dtype=torch.long)
     all_paired = len(pair_idx) == B
+    single_idx = torch.nonzero(~paired).squeeze(1)
     hist_x = tables.X_in[table.history[start]] if len(pair_idx) else None
     x, e_x = tables.X_in[start], e_rows[start]
     y = tables.FX_in[start]
@@ -246,10 +247,10 @@ def rollout_loss(
             past = None if hist_x is None else hist_x[:, -1 - lag]
             if past is None or all_paired:
                 rows = table.align(x, track, X, past, lag)
-            else:  # some by the pair, the rest by the state alone
-                rows = table.align(x, track, X).index_copy(
-                    0, pair_idx, table.align(x[pair_idx], track[pair_idx], X, past[pair_idx], lag)
-                )
+            else:  # some by the pair, the rest by the state alone (each sample aligned once)
+                rows = torch.empty_like(track)
+                rows[pair_idx] = table.align(x[pair_idx], track[pair_idx], X, past[pair_idx], lag)
+                rows[single_idx] = table.align(x[single_idx], track[single_idx], X)
             e_c = e_rows[table.history[rows]]
             if len(own_idx):  # default control: the character's own latest states
                 e_c = e_c.index_copy(0, own_idx, hist_e[own_idx])
